@@ -71,14 +71,16 @@ def machine() -> dict:
 
 def draw_cases(n: int, seed: int, rates=RATES_HZ, snrs=SNRS_DB) -> list[dict]:
     """`n` true defects: width, d_r and speed drawn at random; sample rate and noise level cycle
-    through every combination (in a shuffled order), so each is represented."""
-    rng = np.random.default_rng(seed)
+    through every combination (each round in a shuffled order), so each is represented.
+
+    Case k depends only on (seed, k), so a shorter run is the prefix of a longer one.
+    """
     combos = list(itertools.product(rates, snrs))
-    order = []
-    while len(order) < n:
-        order.extend(combos[i] for i in rng.permutation(len(combos)))
     cases = []
-    for i, (fs, snr) in enumerate(order[:n]):
+    for i in range(n):
+        order = np.random.default_rng([seed, i // len(combos)]).permutation(len(combos))
+        fs, snr = combos[order[i % len(combos)]]
+        rng = np.random.default_rng([seed, 1000 + i])
         cases.append(
             {
                 "case": i + 1,
