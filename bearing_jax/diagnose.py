@@ -79,7 +79,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from . import signal as sg
-from .geometry import BearingGeometry, fault_frequencies
+from .geometry import DEFECT_FAULTS, FAULTS, BearingGeometry, fault_frequencies
 from .geometry import bearing as _geometry
 
 __all__ = [
@@ -102,7 +102,6 @@ __all__ = [
     "view_signal",
 ]
 
-FAULTS = ("none", "outer", "inner", "ball")
 METHODS = ("auto", "prewhitened", "raw")
 """`method=` of `diagnose`: both views (the default), or one."""
 
@@ -124,7 +123,7 @@ _MAX_BINS = 2
 _MASK_BINS = 1.0
 _MASK_FRACTION = 1e-3
 _FIT_MIN_DB = 6.0  # lines weaker than this (over the local median) do not steer the speed fit
-_FAMILIES = ("outer", "inner", "ball")
+_FAMILIES = DEFECT_FAULTS
 _LABELS = {"outer": "BPFO", "inner": "BPFI", "ball": "2BSF"}
 
 

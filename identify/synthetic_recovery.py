@@ -197,7 +197,11 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
         "simulated per evaluation; default start "
         f"{settings['start'][0] * 1e3:g} mm, {settings['start'][1] * 1e6:g} um.",
         "Errors are signed (estimate / truth - 1); `s` is the wall time of `identify`, "
-        "compilation included.",
+        + (
+            "compilation included (JAX's caches cleared before every fit, as in a fresh process)."
+            if settings["cold"]
+            else "with compiled code reused from earlier cases of the same shape (`--warm`)."
+        ),
         "",
         "| # | fs kHz | SNR dB | rpm | width mm: true | estimate +- std | err % "
         "| d_r um: true | estimate +- std | err % | converged | iters | loss | s |",
@@ -248,7 +252,14 @@ def main(argv: list[str] | None = None) -> int:
         "--sim-duration",
         type=float,
         default=None,
-        help="seconds the fit simulates per evaluation (IdentifyOptions.sim_duration, 0.2)",
+        help="seconds the fit simulates per evaluation (IdentifyOptions.sim_duration;"
+        " default 0.2 s outer, 0.5 s inner)",
+    )
+    p.add_argument(
+        "--warm",
+        action="store_true",
+        help="reuse compiled code between cases (default: clear JAX's caches before each fit,"
+        " so every time includes compilation, like a fresh `bearing-jax identify`)",
     )
     p.add_argument("--out", type=Path, default=Path("."), help="folder for the .md and .json")
     args = p.parse_args(argv)
@@ -280,6 +291,8 @@ def main(argv: list[str] | None = None) -> int:
             f"d_r {case['depth'] * 1e6:.2f} um, {case['rpm']:.1f} rpm, {case['fs'] / 1e3:g} kHz, "
             f"SNR {_snr(case['snr_db'])} dB"
         )
+        if not args.warm:
+            jax.clear_caches()
         r = run_case(case, args.fault, duration, options, log)
         results.append(r)
         if "error" not in r:
@@ -299,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
         "n_starts": options.n_starts,
         "max_iterations": options.max_iterations,
         "start": list(options.start),
-        "sim_duration": options.sim_duration,
+        "sim_duration": options.window_seconds(args.fault),
+        "cold": not args.warm,
         "quick": quick,
     }
     args.out.mkdir(parents=True, exist_ok=True)

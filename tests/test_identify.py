@@ -16,6 +16,9 @@ from bearing_jax.identify import (
     identify,
     residuals,
 )
+from bearing_jax.identify import fit as fit_module
+from bearing_jax.identify.features import recording_features, segment_starts
+from bearing_jax.identify.fit import _laplace_std
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
 
 FS, RPM = 12_000.0, 1750.0
@@ -50,6 +53,46 @@ def test_features_are_powers_so_the_loss_ignores_the_gain(recording, model_featu
     # The short noise-free simulation matches the long recording at the truth, gain ~ 1.
     assert float(r1.gain) == pytest.approx(1.0, rel=0.02)
     assert float(r1.loss) < 1.0
+
+
+def test_segment_starts_cover_the_recording():
+    starts = segment_starts(1000, 300)
+    np.testing.assert_array_equal(starts, [0, 150, 300, 450, 600, 700])
+    with pytest.raises(ValueError):
+        segment_starts(100, 300)
+
+
+def test_recording_read_through_the_model_window_matches_at_the_truth(recording, model_features):
+    # The 1 s recording read in 0.2 s windows (as the fit simulates) matches the model at the
+    # truth far better than its whole-length spectrum, whose resolution differs; and a wrong
+    # d_r still costs clearly more.
+    window = int(0.2 * FS)
+    averaged = recording_features(recording, FS, RPM, G, SPEC, window)
+    whole = features(recording, FS, RPM, G, SPEC)
+    at_truth = float(residuals(averaged, model_features, LossWeights()).loss)
+    assert at_truth < 1e-3
+    assert at_truth < 0.01 * float(residuals(whole, model_features, LossWeights()).loss)
+    sim = bj.simulate(
+        bj.OuterRaceDefect(TRUE_WIDTH, 1.2 * TRUE_DEPTH), rpm=RPM, duration=0.2, fs=FS, settle=0.05
+    )
+    deeper = residuals(averaged, features(sim.signal, FS, RPM, G, SPEC), LossWeights())
+    assert float(deeper.loss) > 100 * at_truth
+
+
+def test_laplace_std_reports_an_undetermined_parameter_as_inf():
+    rng = np.random.default_rng(1)
+    J = np.column_stack([rng.normal(size=50), np.zeros(50)])  # d_r has no effect
+    r = 0.1 * rng.normal(size=50)
+    width_std, depth_std = _laplace_std(J, r, np.zeros(2), Bounds())
+    assert np.isfinite(width_std) and width_std > 0 and depth_std == np.inf
+    # Determined: both finite, and the width's matches the plain inverse.
+    J[:, 1] = rng.normal(size=50)
+    width_std, depth_std = _laplace_std(J, r, np.zeros(2), Bounds())
+    s2 = max(float(r @ r) / 48, 1 / 50)
+    lo, hi = Bounds().width
+    dp = np.sqrt(lo * hi) * np.log(hi / lo) * 0.25  # at u = 0: sigmoid 1/2
+    expected = np.sqrt(np.linalg.inv(J.T @ J)[0, 0] * s2) * dp
+    assert width_std == pytest.approx(expected, rel=1e-9) and np.isfinite(depth_std)
 
 
 def test_closed_form_noise_level(recording, model_features):
@@ -113,6 +156,28 @@ def test_identify_recovers_width_and_depth_from_the_default_start(recording):
         "iterations",
         "seconds",
     }
+
+
+def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypatch):
+    # A recording of the same length at another speed (same solver sub-step count) and other
+    # loop settings reuses the compiled evaluation: the simulator is not traced again.
+    traces = []
+    original = fit_module.simulate
+
+    def counting(*args, **kwargs):
+        traces.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(fit_module, "simulate", counting)
+    jax.clear_caches()
+    other = bj.simulate(bj.OuterRaceDefect(0.3e-3, 3e-6), rpm=1740.0, duration=1.0, fs=FS)
+    quick = IdentifyOptions(n_starts=3, max_iterations=2)
+    first = identify(recording, FS, RPM, fault="outer", options=quick)
+    n_first = len(traces)
+    assert n_first >= 1
+    second = identify(np.asarray(other.signal), FS, 1740.0, fault="outer", options=quick)
+    assert len(traces) == n_first
+    assert second.seconds < first.seconds
 
 
 @pytest.mark.parametrize(

@@ -12,7 +12,14 @@ from __future__ import annotations
 import argparse
 
 from ..geometry import BEARINGS
-from ._common import UsageError, check_output_file, check_positive, note, print_json
+from ._common import (
+    ProgressBar,
+    UsageError,
+    check_output_file,
+    check_positive,
+    note,
+    print_json,
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -83,22 +90,25 @@ def run(args: argparse.Namespace) -> int:
             )
         rpm = found.rpm  # the speed refined from the fault lines
 
-    def report(iteration: int, loss: float) -> None:
-        note(f"iteration {iteration}/{args.max_iterations}  loss {loss:.5g}", quiet=args.quiet)
-
     note(f"fitting {args.fault}-race defect to {args.file} at {rpm:.1f} rpm ...", quiet=args.quiet)
     options = IdentifyOptions(
         n_starts=args.starts, max_iterations=args.max_iterations, profile=args.profile
     )
-    result = identify(
-        recording.signal,
-        recording.fs,
-        rpm,
-        fault=args.fault,
-        bearing_name=bearing_name,
-        options=options,
-        progress=report,
-    )
+    with ProgressBar("compiling, evaluating the starts", enabled=not args.quiet) as bar:
+
+        def report(iteration: int, loss: float) -> None:
+            bar.label = f"iteration {iteration}/{args.max_iterations}, loss {loss:.4g}"
+            bar(iteration / args.max_iterations)
+
+        result = identify(
+            recording.signal,
+            recording.fs,
+            rpm,
+            fault=args.fault,
+            bearing_name=bearing_name,
+            options=options,
+            progress=report,
+        )
     if plot is not None:
         from ..plot.identify import plot_identification
 
@@ -115,7 +125,6 @@ def run(args: argparse.Namespace) -> int:
             f"loss {out['loss']:.4g}, {'converged' if out['converged'] else 'NOT converged'} "
             f"after {out['iterations']} iterations, {out['seconds']:.1f} s"
         )
-    if not result.converged:
-        note("the fit did not converge: treat the estimate with care", quiet=False)
-        return 1
-    return 0
+    for warning in result.warnings():
+        note(f"warning: {warning}", quiet=False)
+    return 0 if result.converged else 1

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import BEARINGS
+from ..geometry import BEARINGS, FAULTS
 from ..simulate import DEFAULT_STEP_DEG
 from ._common import (
     ProgressBar,
@@ -28,7 +28,6 @@ from ._common import (
     print_json,
 )
 
-FAULTS = ("none", "outer", "inner", "ball")
 DEFAULT_WIDTH_MM = 0.356  # CWRU's 0.014" pit
 DEFAULT_DEPTH_UM = 3.0  # a little under the 4 um a 7.94 mm ball can sink into 0.356 mm
 _FAULT_TEXT = {"none": "healthy", "outer": "outer-race", "inner": "inner-race", "ball": "ball"}

@@ -13,10 +13,10 @@ import math
 import time
 from pathlib import Path
 
+from ..geometry import DEFECT_FAULTS
 from ._common import ProgressBar, UsageError, check_positive, note, print_json
 from .simulate import add_run_options
 
-FAULTS = ("outer", "inner", "ball")
 PLOT_NAME = "line_amplitude.png"
 
 
@@ -32,7 +32,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         ),
         epilog="Interrupted? Run the same command again: finished chunks are kept.",
     )
-    p.add_argument("--fault", choices=FAULTS, required=True, help="where the defect is")
+    p.add_argument("--fault", choices=DEFECT_FAULTS, required=True, help="where the defect is")
     p.add_argument(
         "--widths-mm", required=True, metavar="W,W,...", help="defect widths (mm), comma-separated"
     )

@@ -22,6 +22,12 @@ in closed form (see `loss`). They are:
 - `envelope_kurtosis` (reported, not fitted: noise lowers it) and, where the sample rate
   resolves it (at least 8 samples per entry-exit interval), `impact_interval_s` from the
   envelope's autocorrelation (Figs. 13-14), also reported only.
+
+A recording is longer than the window the fit simulates, and these features are not
+length-invariant (the frequency resolution sets how line leakage and the local-median floor
+fall, and an inner-race window holds a fractional number of shaft turns), so
+`recording_features` computes them Welch-style on windows of the simulated length (50 %
+overlap) and averages: the recording and the model are then read through the same window.
 """
 
 from __future__ import annotations
@@ -77,9 +83,12 @@ class FeatureSpec(eqx.Module):
     def for_recording(
         cls, fault: str, fs: float, rpm: float, geometry: BearingGeometry, **kwargs
     ) -> FeatureSpec:
-        """The default spec for a recording: every raw harmonic below 0.45 fs (at most 96)."""
+        """The default spec for a recording: the raw harmonics below 0.45 fs (at most 96),
+        their count rounded down to a multiple of 8 so that nearby speeds share a shape (and
+        the compiled fit)."""
         f0 = float(fault_frequency(geometry, rpm, fault))
-        n_raw = int(min(MAX_RAW_LINES, max(3, math.floor(0.45 * fs / f0))))
+        n_below = math.floor(0.45 * fs / f0)
+        n_raw = int(min(MAX_RAW_LINES, max(3, n_below - n_below % 8 if n_below >= 8 else n_below)))
         return cls(fault=fault, n_raw_lines=n_raw, **kwargs)
 
     def band_edges(self, fs: float) -> np.ndarray:
@@ -209,6 +218,79 @@ def features(
         raw_lines_sigma=jnp.abs(raw_h) * raw_floor + 0.5 * raw_floor**2,
         envelope_lines_sigma=jnp.concatenate([f for _, f in env]),
         envelope_kurtosis=sig.kurtosis(envelope),
+        impact_interval_s=interval,
+    )
+
+
+def segment_starts(n_samples: int, segment: int) -> np.ndarray:
+    """Start indices of 50 %-overlapping windows of `segment` samples covering `n_samples`
+    (the last window ends at the recording's end)."""
+    if not 0 < segment <= n_samples:
+        raise ValueError(f"segment of {segment} samples does not fit {n_samples} samples")
+    hop = max(segment // 2, 1)
+    starts = np.arange(0, n_samples - segment + 1, hop)
+    if starts[-1] != n_samples - segment:
+        starts = np.append(starts, n_samples - segment)
+    return starts
+
+
+def recording_features(
+    x: ArrayLike,
+    fs: float,
+    rpm: ArrayLike,
+    geometry: BearingGeometry,
+    spec: FeatureSpec,
+    segment: int,
+    coherent_raw_lines: bool = True,
+) -> Features:
+    """Features of a recording averaged over 50 %-overlapping windows of `segment` samples.
+
+    Each fitted feature is the mean over the windows; its standard error is the larger of the
+    windows' own error (from the noise floor) and their scatter, divided by the square root of
+    the number of independent (non-overlapping) windows: so a recording that varies from
+    window to window (slip, speed drift) weights its features by how repeatable they are.
+
+    With `coherent_raw_lines` (the default) the raw-spectrum lines are instead read from the
+    whole recording: a steady line's amplitude does not depend on the window's length
+    (measured: the BPFO line of a 4 s recording and of a 0.2 s simulation agree to 0.2 %),
+    while the noise per bin falls with it, so the weak low harmonics that carry d_r stand
+    sqrt(n / segment) times higher above sensor noise than in the averaged windows. A
+    recording whose speed wanders smears those lines: pass False to average them too.
+    """
+    x = jnp.asarray(x)
+    n = x.shape[-1]
+    starts = segment_starts(n, segment)
+    windows = x[jnp.asarray(starts)[:, None] + jnp.arange(segment)[None, :]]
+    per_window = jax.vmap(lambda w: features(w, fs, rpm, geometry, spec))(windows)
+    independent = max(n / segment, 1.0)
+
+    def mean_and_error(values, sigma):
+        scatter = jnp.var(values, axis=0) if values.shape[0] > 1 else jnp.zeros_like(values[0])
+        own = jnp.mean(sigma**2, axis=0)
+        return jnp.mean(values, axis=0), jnp.sqrt(jnp.maximum(own, scatter) / independent)
+
+    bands, bands_sigma = mean_and_error(per_window.bands, per_window.bands_sigma)
+    if coherent_raw_lines:
+        whole = features(x, fs, rpm, geometry, spec)
+        raw, raw_sigma = whole.raw_lines, whole.raw_lines_sigma
+    else:
+        raw, raw_sigma = mean_and_error(per_window.raw_lines, per_window.raw_lines_sigma)
+    env, env_sigma = mean_and_error(per_window.envelope_lines, per_window.envelope_lines_sigma)
+    intervals = per_window.impact_interval_s
+    resolved = jnp.isfinite(intervals)
+    interval = jnp.where(
+        jnp.any(resolved),
+        jnp.sum(jnp.where(resolved, intervals, 0.0)) / jnp.maximum(jnp.sum(resolved), 1),
+        jnp.nan,
+    )
+    return Features(
+        bands=bands,
+        raw_lines=raw,
+        envelope_lines=env,
+        bands_sigma=bands_sigma,
+        raw_lines_sigma=raw_sigma,
+        envelope_lines_sigma=env_sigma,
+        envelope_kurtosis=jnp.mean(per_window.envelope_kurtosis),
         impact_interval_s=interval,
     )
 

@@ -9,6 +9,13 @@ rejected and the damping raised, one that does lowers it. Gradient descent prope
 (`method="adam"`: optax Adam with a cosine schedule and global-norm clipping on the exact
 gradient 2 J^T r) is available for comparison; it needs several times more iterations.
 
+The recording's features are averaged over windows as long as the simulated one
+(`features.recording_features`), so model and recording are read alike. The evaluation
+(residuals, Jacobian and simulated features) is one module-level jitted function of the
+fitted vector, the recorded features and the settings, so a second recording of the same
+length, rate and settings reuses the compiled code (the speed is traced; the solver's
+sub-step count, which sets shapes, comes from a speed rounded with `canonical_step_rpm`).
+
 Multi-start: the loss at several initial guesses is evaluated in one vmapped batch of
 simulations and the fit starts from the best. Stopping: the relative loss decrease and the
 step both fall below tolerances (converged), or the iteration budget runs out (not
@@ -31,11 +38,19 @@ import numpy as np
 import optax
 from jax import Array
 
+from ..antialias import DEFAULT_OVERSAMPLE
 from ..defects import InnerRaceDefect, OuterRaceDefect
 from ..geometry import BearingGeometry, bearing
 from ..model import ModelParameters
-from ..simulate import simulate
-from .features import FITTED_FAULTS, Features, FeatureSpec, fault_frequency, features
+from ..simulate import simulate, solver_step
+from .features import (
+    FITTED_FAULTS,
+    Features,
+    FeatureSpec,
+    fault_frequency,
+    features,
+    recording_features,
+)
 from .loss import LossWeights, residuals
 from .parameters import Bounds, to_physical, to_unconstrained
 
@@ -49,11 +64,18 @@ class IdentifyOptions(eqx.Module):
         start: (width m, depth m) of the default start.
         n_starts: initial guesses evaluated (vmapped); the default start is one of them.
         max_iterations: iteration budget.
-        sim_duration: simulated seconds per loss evaluation (after `settle`).
+        sim_duration: simulated seconds per loss evaluation (after `settle`), which is also
+            the window the recording's features are averaged over; None: 0.2 s for an outer-
+            race fault (periodic at BPFO) and 0.5 s for an inner-race one (whose impacts move
+            through the load zone once per shaft turn, so a short window depends on where it
+            starts: measured, the loss at the truth is ~0.4 with 0.2 s and ~0.02 with 0.5 s).
         settle: seconds simulated and dropped before each evaluation.
         step_deg: solver step (degrees of shaft rotation).
         profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
             the drop a ball can reach, physics.md's effective drop).
+        coherent_raw_lines: read the recording's raw-spectrum lines from its whole length
+            (True: far above sensor noise) or average them over the windows like the other
+            features (False: for a recording whose speed wanders); see `recording_features`.
         method: "lm" (Levenberg-Marquardt through optax) or "adam".
         learning_rate: Adam's peak learning rate; LM's step scale.
         trust_radius: largest step in the unconstrained parameters.
@@ -64,15 +86,22 @@ class IdentifyOptions(eqx.Module):
     start: tuple[float, float] = (0.3e-3, 3e-6)
     n_starts: int = 5
     max_iterations: int = 25
-    sim_duration: float = 0.2
+    sim_duration: float | None = None
     settle: float = 0.05
     step_deg: float = 0.01
     profile: str = "flat"
+    coherent_raw_lines: bool = True
     method: str = "lm"
     learning_rate: float = 1.0
     trust_radius: float = 1.0
     rtol: float = 1e-4
     step_tol: float = 1e-3
+
+    def window_seconds(self, fault: str) -> float:
+        """Seconds simulated per evaluation (and the recording's feature window)."""
+        if self.sim_duration is not None:
+            return float(self.sim_duration)
+        return 0.2 if fault == "outer" else 0.5
 
 
 class Identification(eqx.Module):
@@ -86,6 +115,8 @@ class Identification(eqx.Module):
         iterations: iterations run. seconds: wall time.
         gain, noise: closed-form transfer gain and white-noise level at the optimum.
         recorded, simulated: features of the recording and of the fitted simulation.
+        at_bound: (width, depth): whether each estimate sits on its search box's edge
+            (within 1 % of the box, in log scale).
     """
 
     width: float
@@ -102,6 +133,28 @@ class Identification(eqx.Module):
     noise: float
     recorded: Features
     simulated: Features
+    at_bound: tuple[bool, bool] = (False, False)
+
+    def warnings(self) -> list[str]:
+        """What a user should know before trusting the numbers (empty when nothing)."""
+        out = []
+        if not self.converged:
+            out.append(
+                f"the fit did not converge within {self.iterations} iterations: treat the"
+                " estimate with care"
+            )
+        for name, std, edge in (
+            ("width", self.width_std, self.at_bound[0]),
+            ("d_r", self.depth_std, self.at_bound[1]),
+        ):
+            if edge:
+                out.append(f"the {name} estimate sits on the search box's edge: not a measurement")
+            elif not math.isfinite(std):
+                out.append(
+                    f"the {name} is not determined by this recording (the loss does not curve"
+                    " along it: infinite Laplace std)"
+                )
+        return out
 
     def as_dict(self) -> dict:
         """The CLI's JSON: mm and um, plus rpm, loss, converged, iterations, seconds."""
@@ -140,6 +193,88 @@ def _check_recording(x: np.ndarray, fs: float, rpm: float, geometry, fault: str)
         )
 
 
+class _Problem(eqx.Module):
+    """Everything the simulated features depend on besides the fitted vector u.
+
+    Static settings are Python values (hashed by `eqx.filter_jit`), the nominal speed is an
+    array, so one compiled evaluation serves every recording of the same shape and settings.
+    """
+
+    fault: str = eqx.field(static=True)
+    fs: float = eqx.field(static=True)
+    n_samples: int = eqx.field(static=True)
+    step_rpm: float = eqx.field(static=True)
+    geometry: BearingGeometry
+    params: ModelParameters | None
+    bounds: Bounds
+    weights: LossWeights
+    spec: FeatureSpec
+    profile: str = eqx.field(static=True)
+    step_deg: float = eqx.field(static=True)
+    settle: float = eqx.field(static=True)
+    rpm: Array
+
+    def simulated_features(self, u: Array) -> Features:
+        p = to_physical(u, self.bounds, self.rpm)
+        defect_cls = OuterRaceDefect if self.fault == "outer" else InnerRaceDefect
+        sim = simulate(
+            defect_cls(width=p.width, depth=p.depth, profile=self.profile),
+            rpm=p.rpm,
+            duration=self.n_samples / self.fs,
+            fs=self.fs,
+            step_deg=self.step_deg,
+            bearing_name=self.geometry,
+            params=self.params,
+            settle=self.settle,
+            step_rpm=self.step_rpm,
+            throw=False,
+        )
+        return features(sim.signal[: self.n_samples], self.fs, p.rpm, self.geometry, self.spec)
+
+
+class _Evaluation(eqx.Module):
+    jacobian: Array
+    residuals: Array
+    gain: Array
+    noise: Array
+    simulated: Features
+
+
+@eqx.filter_jit
+def _evaluate(u: Array, problem: _Problem, recorded: Features) -> _Evaluation:
+    """Residuals, their forward-mode Jacobian, and the simulated features at u."""
+
+    def residual_vector(u):
+        sim = problem.simulated_features(u)
+        out = residuals(recorded, sim, problem.weights)
+        return out.residuals, (out, sim)
+
+    jac, (out, sim) = jax.jacfwd(residual_vector, has_aux=True)(u)
+    return _Evaluation(jac, out.residuals, out.gain, out.noise, sim)
+
+
+@eqx.filter_jit
+def _start_losses(starts: Array, problem: _Problem, recorded: Features) -> Array:
+    """The loss at each row of `starts`: one vmapped batch of simulations."""
+
+    def loss(u):
+        return residuals(recorded, problem.simulated_features(u), problem.weights).loss
+
+    return jax.vmap(loss)(starts)
+
+
+_recording_features = eqx.filter_jit(recording_features)
+
+
+def canonical_step_rpm(rpm: float, fs: float, step_deg: float) -> float:
+    """A speed (rpm) giving the same solver sub-step count as `rpm`, rounded to a grid, so
+    that nearby speeds share one compiled simulation (the count is what sets shapes)."""
+    n_sub, _ = solver_step(rpm, fs, step_deg, DEFAULT_OVERSAMPLE)
+    internal = 1.0 / (DEFAULT_OVERSAMPLE * fs)
+    # ceil(internal * rpm * 6 / step_deg) = n_sub for any rpm in ((n_sub - 1), n_sub] * c.
+    return (n_sub - 0.5) * step_deg / (6.0 * internal)
+
+
 def identify(
     signal,
     fs: float,
@@ -162,7 +297,8 @@ def identify(
         fault: "outer" or "inner".
         bearing_name, params: the model (defaults: the 6205 and `ModelParameters()`).
         bounds: the search box (and whether the speed is fitted).
-        progress: called as progress(iteration, loss) after each iteration.
+        progress: called as progress(iteration, loss) after each iteration (iteration 0:
+            the start chosen).
     """
     t_start = time.perf_counter()
     geometry = bearing(bearing_name)
@@ -170,61 +306,60 @@ def identify(
     fs, rpm = float(fs), float(rpm)
     _check_recording(x, fs, rpm, geometry, fault)
     spec = FeatureSpec.for_recording(fault, fs, rpm, geometry) if spec is None else spec
-    defect_cls = OuterRaceDefect if fault == "outer" else InnerRaceDefect
-    step_rpm = rpm * (1.0 + bounds.rpm_tolerance)
+    n_window = min(int(round(options.window_seconds(fault) * fs)), x.size)
+    problem = _Problem(
+        fault=fault,
+        fs=fs,
+        n_samples=n_window,
+        step_rpm=canonical_step_rpm(rpm * (1.0 + bounds.rpm_tolerance), fs, options.step_deg),
+        geometry=geometry,
+        params=params,
+        bounds=bounds,
+        weights=weights,
+        spec=spec,
+        profile=options.profile,
+        step_deg=float(options.step_deg),
+        settle=float(options.settle),
+        rpm=jnp.asarray(rpm),
+    )
+    recorded = _recording_features(
+        jnp.asarray(x), fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
+    )
 
-    recorded = eqx.filter_jit(features)(jnp.asarray(x), fs, rpm, geometry, spec)
+    def evaluate(u) -> tuple[_Evaluation, float]:
+        ev = _evaluate(jnp.asarray(u), problem, recorded)
+        loss = float(jnp.sum(ev.residuals**2))
+        return ev, loss if math.isfinite(loss) else math.inf
 
-    def simulated_features(u):
-        p = to_physical(u, bounds, rpm)
-        sim = simulate(
-            defect_cls(width=p.width, depth=p.depth, profile=options.profile),
-            rpm=p.rpm,
-            duration=options.sim_duration,
-            fs=fs,
-            step_deg=options.step_deg,
-            bearing_name=geometry,
-            params=params,
-            settle=options.settle,
-            step_rpm=step_rpm,
-            throw=False,
-        )
-        return features(sim.signal, fs, p.rpm, geometry, spec)
-
-    def residual_vector(u):
-        r = residuals(recorded, simulated_features(u), weights).residuals
-        return r, r
-
-    jac = jax.jit(jax.jacfwd(residual_vector, has_aux=True))
-    batch_loss = jax.jit(jax.vmap(lambda u: jnp.sum(residual_vector(u)[0] ** 2)))
-
-    u0 = _starts(options, bounds, rpm)
-    start_losses = np.asarray(batch_loss(u0))
-    start_losses = np.where(np.isfinite(start_losses), start_losses, np.inf)
-    u = u0[int(np.argmin(start_losses))]
+    starts = _starts(options, bounds, rpm)
+    if starts.shape[0] > 1:
+        start_losses = np.asarray(_start_losses(jnp.asarray(starts), problem, recorded))
+        u = starts[int(np.argmin(np.where(np.isfinite(start_losses), start_losses, np.inf)))]
+    else:
+        u = starts[0]
+    ev, loss = evaluate(u)
+    J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
+    if progress is not None:
+        progress(0, loss)
 
     optimiser = _optimiser(options)
     opt_state = optimiser.init(u)
-    J, r = jac(u)
-    loss = float(jnp.sum(r**2))
     history = [loss]
     damping = 1e-2
     converged = False
     iterations = 0
     for iterations in range(1, options.max_iterations + 1):
-        grad = 2.0 * J.T @ r
         if options.method == "lm":
             jtj = J.T @ J
-            direction = jnp.linalg.solve(
-                jtj + damping * jnp.diag(jnp.diag(jtj)) + 1e-12 * jnp.eye(u.shape[0]), J.T @ r
+            direction = np.linalg.solve(
+                jtj + damping * np.diag(np.diag(jtj)) + 1e-12 * np.eye(u.shape[0]), J.T @ r
             )
-            updates, new_state = optimiser.update(direction, opt_state, u)
+            updates, new_state = optimiser.update(jnp.asarray(direction), opt_state, u)
         else:
-            updates, new_state = optimiser.update(grad, opt_state, u)
-        trial = optax.apply_updates(u, updates)
-        J_new, r_new = jac(trial)
-        new_loss = float(jnp.sum(r_new**2))
-        step = float(jnp.linalg.norm(updates))
+            updates, new_state = optimiser.update(jnp.asarray(2.0 * J.T @ r), opt_state, u)
+        trial = np.asarray(optax.apply_updates(jnp.asarray(u), updates))
+        new_ev, new_loss = evaluate(trial)
+        step = float(np.linalg.norm(np.asarray(updates)))
         if options.method == "lm" and not (new_loss < loss):
             damping *= 4.0  # reject: a shorter, more gradient-like step next time
             history.append(loss)
@@ -233,7 +368,8 @@ def identify(
                 break
         else:
             decrease = (loss - new_loss) / max(loss, 1e-300)
-            u, J, r, loss, opt_state = trial, J_new, r_new, new_loss, new_state
+            u, ev, loss, opt_state = trial, new_ev, new_loss, new_state
+            J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
             damping = max(damping / 3.0, 1e-6)
             history.append(loss)
             if (
@@ -247,9 +383,8 @@ def identify(
         if converged:
             break
 
-    p = to_physical(u, bounds, rpm)
+    p = to_physical(jnp.asarray(u), bounds, rpm)
     width_std, depth_std = _laplace_std(J, r, u, bounds)
-    fitted = residuals(recorded, simulated_features(u), weights)
     return Identification(
         width=float(p.width),
         depth=float(p.depth),
@@ -261,14 +396,15 @@ def identify(
         converged=bool(converged and np.isfinite(loss)),
         iterations=iterations,
         seconds=time.perf_counter() - t_start,
-        gain=float(fitted.gain),
-        noise=float(fitted.noise),
+        gain=float(ev.gain),
+        noise=float(ev.noise),
         recorded=recorded,
-        simulated=eqx.filter_jit(simulated_features)(u),
+        simulated=ev.simulated,
+        at_bound=_at_bound(u, bounds),
     )
 
 
-def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> Array:
+def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:
     """The default start plus log-spaced guesses across the box (deterministic)."""
     w0, d0 = options.start
     guesses = [(w0, d0)]
@@ -282,7 +418,7 @@ def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> Array:
             frac = np.array([(k + 0.5) / n_more, ((k * 0.618) % 1.0)]) * 0.8 + 0.1
             frac = np.clip(frac + rng.uniform(-0.02, 0.02, 2), 0.05, 0.95)
             guesses.append(tuple(np.exp(lo + frac * (hi - lo))))
-    return jnp.stack([to_unconstrained(w, d, bounds, rpm, rpm) for w, d in guesses])
+    return np.stack([np.asarray(to_unconstrained(w, d, bounds, rpm, rpm)) for w, d in guesses])
 
 
 def _optimiser(options: IdentifyOptions) -> optax.GradientTransformation:
@@ -297,22 +433,41 @@ def _optimiser(options: IdentifyOptions) -> optax.GradientTransformation:
     raise ValueError(f"method must be 'lm' or 'adam', got {options.method!r}")
 
 
-def _laplace_std(J: Array, r: Array, u: Array, bounds: Bounds) -> tuple[float, float]:
+def _at_bound(u: np.ndarray, bounds: Bounds) -> tuple[bool, bool]:
+    # u maps to the box through a sigmoid: within 1 % of either edge in log scale.
+    s = 1.0 / (1.0 + np.exp(-np.asarray(u[:2], dtype=float)))
+    edge = (s < 0.01) | (s > 0.99)
+    return bool(edge[0]), bool(edge[1])
+
+
+def _laplace_std(
+    J: np.ndarray, r: np.ndarray, u: np.ndarray, bounds: Bounds
+) -> tuple[float, float]:
+    """Laplace standard deviations of width and depth (m), from J^T J at the optimum.
+
+    J^T J is inverted on its well-determined eigen-directions only: a parameter that moves the
+    loss along a direction with no curvature (d_r beyond the ball's reach, say) is reported
+    as inf, while one that lies in the determined directions keeps a finite std.
+    """
     m, n = J.shape
     # The residuals are already divided by their expected errors (with the group weights
-    # spread over the entries), so sum(r^2) per degree of freedom, scaled back by the
-    # number of entries, is the misfit variance; never below 1.
-    s2 = max(float(jnp.sum(r**2)) / max(m - n, 1), 1.0 / m)
-    try:
-        cov = np.linalg.inv(np.asarray(J.T @ J)) * s2
-    except np.linalg.LinAlgError:
+    # spread over the entries), so sum(r^2) per degree of freedom is the misfit variance;
+    # never below 1 / m, the variance of a fit to within the expected errors.
+    s2 = max(float(np.sum(r**2)) / max(m - n, 1), 1.0 / m)
+    jtj = J.T @ J
+    if not np.all(np.isfinite(jtj)):
         return math.inf, math.inf
-    # d physical / d u for p = lo (hi / lo)^sigmoid(u).
+    eigval, eigvec = np.linalg.eigh(jtj)
+    determined = eigval > 1e-10 * max(float(eigval.max()), 1e-300)
+    cov = (eigvec[:, determined] / eigval[determined]) @ eigvec[:, determined].T * s2
+    # A parameter with a share above 1e-3 in an undetermined direction is undetermined.
+    undetermined = np.any(np.abs(eigvec[:, ~determined]) > 1e-3, axis=1)
     out = []
     for i, (lo, hi) in enumerate((bounds.width, bounds.depth)):
+        # d physical / d u for p = lo (hi / lo)^sigmoid(u).
         sgm = 1.0 / (1.0 + math.exp(-float(u[i])))
         p = lo * (hi / lo) ** sgm
         dp = p * math.log(hi / lo) * sgm * (1.0 - sgm)
         var = cov[i, i]
-        out.append(math.sqrt(var) * dp if var >= 0 else math.inf)
+        out.append(math.inf if undetermined[i] or var < 0 else math.sqrt(var) * dp)
     return out[0], out[1]

@@ -17,11 +17,10 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from ..defects import AbstractDefect, BallDefect, InnerRaceDefect, NoDefect, OuterRaceDefect
-from ..geometry import BearingGeometry, FaultFrequencies, fault_frequencies
+from ..geometry import FAULTS, BearingGeometry, FaultFrequencies, fault_frequencies
 from ..geometry import bearing as _geometry
 from ..signal import envelope_spectrum
 
-FAULTS = ("none", "outer", "inner", "ball")
 _TITLES = {
     "none": "Healthy bearing",
     "outer": "Outer-race fault",
