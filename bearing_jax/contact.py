@@ -69,7 +69,11 @@ def three_halves_power(x: ArrayLike) -> Array:
     softplus underflows to exactly zero.
     """
     x = jnp.asarray(x)
-    return x * jnp.sqrt(x)
+    # sqrt(x^3) rather than x * sqrt(x) (the same to an ulp; x^3 underflows to 0 only where
+    # x < 1e-102, a force below 1e-140 N): ending in the sqrt, which XLA will not recompute,
+    # makes XLA:CPU keep the force in memory instead of recomputing the whole softplus in
+    # each of its consumers (the two force components): about 2x fewer operations per step.
+    return jnp.sqrt(x * x * x)
 
 
 @three_halves_power.defjvp
@@ -121,8 +125,43 @@ def _exp_neg(a: Array) -> Array:
     return p * jax.lax.bitcast_convert_type(bits, a.dtype)
 
 
+# log1p(w) / w on [0, 1] as a polynomial in t = w - 1/2, degree 20: Chebyshev interpolation
+# in extended precision, converted to powers of t (|t| <= 1/2, so Horner's scheme is stable);
+# truncation 5e-17, within 1 ulp of log1p in float64 (tested). No division, unlike atanh's.
+_LOG1P_OVER_W = (
+    0.8109302162163288,
+    -0.2885270990993239,
+    0.13260975375420264,
+    -0.06768864331096622,
+    0.03661185452319633,
+    -0.020548811918995234,
+    0.011833792107599548,
+    -0.006945394978933361,
+    0.004136179177535481,
+    -0.002491841125733458,
+    0.0015153819611634844,
+    -0.0009288581444548072,
+    0.0005730735180804914,
+    -0.0003548159867932554,
+    0.00022102728922618553,
+    -0.00014211680216249078,
+    8.989780209958553e-05,
+    -4.479432478547096e-05,
+    2.720467746257782e-05,
+    -3.839150071144104e-05,
+    2.5304555892944337e-05,
+)
+
+
 def _log1p_unit(w: Array) -> Array:
-    """log1p(w) for 0 <= w <= 1, as 2 atanh(s), s = w / (2 + w) <= 1/3: a series in s^2."""
+    """log1p(w) for 0 <= w <= 1. Float64: w times a polynomial (no division, see
+    `_LOG1P_OVER_W`); float32: 2 atanh(s), s = w / (2 + w) <= 1/3, a series in s^2."""
+    if w.dtype == jnp.float64:
+        t = w - 0.5
+        acc = jnp.full_like(w, _LOG1P_OVER_W[-1])
+        for c in _LOG1P_OVER_W[-2::-1]:
+            acc = acc * t + c
+        return w * acc
     s = w / (2.0 + w)
     n_terms = 18 if w.dtype == jnp.float64 else 8
     return 2.0 * s * _estrin(s * s, [1.0 / (2 * k + 1) for k in range(n_terms)])
@@ -160,14 +199,15 @@ def smooth_max0(x: ArrayLike, length: ArrayLike) -> Array:
     float64 (other float types compute in float32).
     """
     x, length = _float_operands(x, length)
-    return length * _softplus_parts(x / length)[0]
+    # x * (1 / length): one division per length, not per element (the same to an ulp).
+    return length * _softplus_parts(x * (1.0 / length))[0]
 
 
 @smooth_max0.defjvp
 def _smooth_max0_jvp(primals, tangents):
     x, length = _float_operands(*primals)
     dx, dlength = tangents
-    u = x / length
+    u = x * (1.0 / length)
     soft, w = _softplus_parts(u)
     # d softplus / du is the logistic function, 1 / (1 + e^-u), from the same w.
     slope = jnp.where(u >= 0.0, 1.0, w) / (1.0 + w)

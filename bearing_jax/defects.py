@@ -80,6 +80,17 @@ class AbstractDefect(eqx.Module):
         cage (rad).
         """
 
+    def clearance_parts(self, geometry: BearingGeometry, cage_angle, shaft_angle, spin_angle):
+        """What `clearance` needs that is not per ball (a pytree), for solvers that keep it
+        in memory and expand it per ball with `expand_clearance`. By default: everything
+        the angles determine (the ball angles are cage_angle + i 2 pi / n_balls)."""
+        return cage_angle, shaft_angle, spin_angle
+
+    def expand_clearance(self, geometry: BearingGeometry, parts, ball_angles: Array) -> Array:
+        """`clearance` (n_balls, *batch) from `clearance_parts` and the ball angles."""
+        _, shaft_angle, spin_angle = parts
+        return self.clearance(geometry, ball_angles, shaft_angle, spin_angle)
+
     @abc.abstractmethod
     def race_radius(self, geometry: BearingGeometry) -> Array:
         """Radius (m) of the surface the defect sits on."""
@@ -96,6 +107,12 @@ class NoDefect(AbstractDefect):
     depth: float = 0.0
 
     def clearance(self, geometry, ball_angles, shaft_angle, spin_angle):
+        return jnp.zeros_like(ball_angles)
+
+    def clearance_parts(self, geometry, cage_angle, shaft_angle, spin_angle):
+        return ()
+
+    def expand_clearance(self, geometry, parts, ball_angles):
         return jnp.zeros_like(ball_angles)
 
     def race_radius(self, geometry):
@@ -145,6 +162,15 @@ class _RaceDefect(AbstractDefect):
         return self.depth - smooth_max0(self.depth - drop, length)
 
     def _clearances(self, geometry, ball_angles, centre):
+        return self._expand(geometry, self._parts(geometry, ball_angles[0], centre))
+
+    def _expand(self, geometry, parts):
+        z = geometry.n_balls
+        lo_ball, hi_ball, pair = parts
+        index = jnp.arange(z, dtype=pair.dtype).reshape((z,) + (1,) * jnp.ndim(lo_ball))
+        return jnp.where(index == lo_ball, pair[0], 0.0) + jnp.where(index == hi_ball, pair[1], 0.0)
+
+    def _parts(self, geometry, ball0, centre):
         """Extra clearance of every ball, from the two balls that bracket the centre.
 
         The defect is narrower than the ball spacing (`simulate` checks it), so every other
@@ -158,15 +184,14 @@ class _RaceDefect(AbstractDefect):
         # Offset of the defect centre ahead of ball 0, in [0, 2 pi), then the ball just
         # behind it (lo) and the one just ahead (lo + 1).
         # Floor-based remainders: jnp.mod lowers to a libm fmod that does not vectorise.
-        ahead = centre - ball_angles[0]
+        ahead = centre - ball0
         ahead = ahead - (2.0 * jnp.pi) * jnp.floor(ahead * (0.5 / jnp.pi))
         lo = jnp.floor(ahead / spacing)
         offsets = jnp.stack([ahead - lo * spacing, ahead - (lo + 1.0) * spacing])
         pair = self._pit(geometry, offsets * radius)
-        index = jnp.arange(z, dtype=ball_angles.dtype)
         lo_ball = lo - z * jnp.floor(lo / z)  # lo is a small whole number: exact
         hi_ball = jnp.where(lo_ball == z - 1, 0.0, lo_ball + 1.0)
-        return jnp.where(index == lo_ball, pair[0], 0.0) + jnp.where(index == hi_ball, pair[1], 0.0)
+        return lo_ball, hi_ball, pair
 
 
 class OuterRaceDefect(_RaceDefect):
@@ -194,6 +219,12 @@ class OuterRaceDefect(_RaceDefect):
     def clearance(self, geometry, ball_angles, shaft_angle, spin_angle):
         return self._clearances(geometry, ball_angles, self.angle)
 
+    def clearance_parts(self, geometry, cage_angle, shaft_angle, spin_angle):
+        return self._parts(geometry, cage_angle, self.angle)
+
+    def expand_clearance(self, geometry, parts, ball_angles):
+        return self._expand(geometry, parts)
+
 
 class InnerRaceDefect(_RaceDefect):
     """A defect on the inner race, turning with the shaft (Eq. 10).
@@ -216,6 +247,12 @@ class InnerRaceDefect(_RaceDefect):
 
     def clearance(self, geometry, ball_angles, shaft_angle, spin_angle):
         return self._clearances(geometry, ball_angles, self.angle + shaft_angle)
+
+    def clearance_parts(self, geometry, cage_angle, shaft_angle, spin_angle):
+        return self._parts(geometry, cage_angle, self.angle + shaft_angle)
+
+    def expand_clearance(self, geometry, parts, ball_angles):
+        return self._expand(geometry, parts)
 
 
 class BallDefect(AbstractDefect):
@@ -248,6 +285,11 @@ class BallDefect(AbstractDefect):
         return geometry.ball_radius
 
     def clearance(self, geometry, ball_angles, shaft_angle, spin_angle):
+        return self.expand_clearance(
+            geometry, self.clearance_parts(geometry, None, shaft_angle, spin_angle), ball_angles
+        )
+
+    def clearance_parts(self, geometry, cage_angle, shaft_angle, spin_angle):
         radius = geometry.ball_radius
         half = 0.5 * self.width
         # Eq. (11): the defect faces a race while its spin angle lies in (0, phi_b) or
@@ -256,5 +298,8 @@ class BallDefect(AbstractDefect):
         hit = sum(
             smooth_window(wrap_angle(phase - c) * radius, half, self.edge) for c in (0.0, jnp.pi)
         )
+        return self.depth * hit
+
+    def expand_clearance(self, geometry, parts, ball_angles):
         onehot = jnp.zeros_like(ball_angles).at[self.ball % geometry.n_balls].set(1.0)
-        return self.depth * hit * onehot
+        return parts * onehot

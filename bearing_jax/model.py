@@ -25,6 +25,60 @@ from .contact import hertz_constant, hertz_force
 from .defects import AbstractDefect, NoDefect
 from .geometry import BearingGeometry, bearing
 
+# sin and cos in plain arithmetic, which XLA:CPU vectorises (its sin and cos are scalar libm
+# calls, ~20 ns per configuration and evaluation, a third of a batched RK4 step). fdlibm's
+# kernels: Cody-Waite reduction by pi/2 (33 + 53 bits), minimax polynomials on [-pi/4, pi/4];
+# within an ulp or two of libm in float64 (tested), for the angles of the state (< 1e5 rad).
+_PIO2_HI, _PIO2_LO = 1.57079632673412561417e00, 6.07710050650619224932e-11
+_SIN = (
+    -1.66666666666666324348e-01,
+    8.33333333332248946124e-03,
+    -1.98412698298579493134e-04,
+    2.75573137070700676789e-06,
+    -2.50507602534068634195e-08,
+    1.58969099521155010221e-10,
+)
+_COS = (
+    4.16666666666666019037e-02,
+    -1.38888888888741095749e-03,
+    2.48015872894767294178e-05,
+    -2.75573143513906633035e-07,
+    2.08757232129817482790e-09,
+    -1.13596475577881948265e-11,
+)
+
+
+def _horner(x, coefficients):
+    acc = jnp.full_like(x, coefficients[-1])
+    for c in coefficients[-2::-1]:
+        acc = acc * x + c
+    return acc
+
+
+@jax.custom_jvp
+def sin_cos(x: Array) -> tuple[Array, Array]:
+    """(sin x, cos x) without libm calls, float64 (other dtypes use jnp.sin, jnp.cos)."""
+    x = jnp.asarray(x)
+    if x.dtype != jnp.float64:
+        return jnp.sin(x), jnp.cos(x)
+    k = jnp.round(x * (2.0 / math.pi))
+    r = (x - k * _PIO2_HI) - k * _PIO2_LO
+    z = r * r
+    s = r + (r * z) * _horner(z, _SIN)
+    c = (1.0 - 0.5 * z) + (z * z) * _horner(z, _COS)
+    q = k - 4.0 * jnp.floor(k * 0.25)  # quadrant, 0..3
+    odd = (q == 1.0) | (q == 3.0)
+    sin = jnp.where(odd, c, s)
+    cos = jnp.where(odd, s, c)
+    return jnp.where(q >= 2.0, -sin, sin), jnp.where((q == 1.0) | (q == 2.0), -cos, cos)
+
+
+@sin_cos.defjvp
+def _sin_cos_jvp(primals, tangents):
+    (x,), (dx,) = primals, tangents
+    sin, cos = sin_cos(x)
+    return (sin, cos), (cos * dx, -sin * dx)
+
 
 class Resonator(eqx.Module):
     """A single-DOF high-frequency resonator on the housing, moving vertically.
@@ -78,7 +132,9 @@ class Slip(eqx.Module):
     def speed_factor(self, t: Array, cage_rate: Array) -> Array:
         """1 + g(t), the relative cage speed at time t (s), cage rate in rad/s."""
         omega = self.frequency_ratios * cage_rate
-        g = jnp.sum(jnp.cos(omega * t + self.phases)) * math.sqrt(2.0 / self.phases.shape[0])
+        g = jnp.sum(jnp.cos(omega * t + self.phases), axis=0) * math.sqrt(
+            2.0 / self.phases.shape[0]
+        )
         return 1.0 + self.rms * g
 
 
@@ -181,22 +237,36 @@ class BearingModel(eqx.Module):
     def ball_kinematics(self, angles: Array) -> tuple[Array, Array, Array, Array]:
         """What depends on the three angles (cage, shaft, spin; rad) alone: each ball's
         angle phi_i (rad), its cos and sin, and its gap, the clearance plus the defect's
-        extra clearance (m). Shapes (n_balls,).
+        extra clearance (m). Shapes (n_balls, *batch), where `angles` is (3, *batch).
 
         Split from the rest of the vector field so that a solver can reuse it between
-        stages at the same angles (see `solver.integrate_rk4`).
+        stages at the same angles (see `solver.integrate_rk4`); it is
+        `expand_kinematics(angle_kinematics(angles))`.
         """
-        z = self.geometry.n_balls
+        return self.expand_kinematics(self.angle_kinematics(angles))
+
+    def angle_kinematics(self, angles: Array) -> tuple:
+        """The per-bearing part of `ball_kinematics` (nothing per ball): the cage angle, its
+        sin and cos, and the defect's `clearance_parts`. A solver can keep this in memory
+        and expand it per ball where it is used (`expand_kinematics`, a few operations)."""
         cage, shaft, spin = angles[0], angles[1], angles[2]
+        sin_c, cos_c = sin_cos(cage)
+        return cage, sin_c, cos_c, self.defect.clearance_parts(self.geometry, cage, shaft, spin)
+
+    def expand_kinematics(self, compact: tuple) -> tuple[Array, Array, Array, Array]:
+        """`ball_kinematics` from `angle_kinematics`."""
+        z = self.geometry.n_balls
+        cage, sin_c, cos_c, parts = compact
         # One sin/cos of the cage angle, rotated to each ball by constants (angle addition):
         # the hot loop's trigonometry does not grow with the number of balls.
-        offsets = np.arange(z) * (2.0 * np.pi / z)
-        cos_o, sin_o = (jnp.asarray(f(offsets), angles.dtype) for f in (np.cos, np.sin))
-        cos_c, sin_c = jnp.cos(cage), jnp.sin(cage)
+        # Ball arrays are (n_balls, *batch): angles may carry trailing batch axes (the
+        # batch-minor layout of `solver`'s batched loop), so the constants get trailing 1s.
+        offsets = (np.arange(z) * (2.0 * np.pi / z)).reshape((z,) + (1,) * jnp.ndim(cage))
+        cos_o, sin_o = (jnp.asarray(f(offsets), cage.dtype) for f in (np.cos, np.sin))
         cos = cos_c * cos_o - sin_c * sin_o
         sin = sin_c * cos_o + cos_c * sin_o
-        phi = cage + jnp.asarray(offsets, angles.dtype)
-        gap = self.params.clearance + self.defect.clearance(self.geometry, phi, shaft, spin)
+        phi = cage + jnp.asarray(offsets, cage.dtype)
+        gap = self.params.clearance + self.defect.expand_clearance(self.geometry, parts, phi)
         return phi, cos, sin, gap
 
     def contact_forces(self, y: Array, kinematics: tuple[Array, Array, Array, Array]) -> Array:
@@ -224,8 +294,8 @@ class BearingModel(eqx.Module):
         q, v = y[:n], y[n : 2 * n]
         _, cos, sin, _ = kinematics
         force = self.contact_forces(y, kinematics)
-        fx = jnp.sum(force * cos)
-        fy = jnp.sum(force * sin)
+        fx = jnp.sum(force * cos, axis=0)
+        fy = jnp.sum(force * sin, axis=0)
         # The shaft spring and damper couple shaft and housing; unlike Eq. (8) as printed,
         # whose housing rows keep the damper reaction but drop the spring's, both reactions
         # act on the housing, so the internal forces balance.
@@ -238,29 +308,31 @@ class BearingModel(eqx.Module):
         if p.resonator is None:
             a2x = (sx + fx - h2x) / p.outer_mass
             a2y = (sy + fy - h2y) / p.outer_mass
-            return jnp.stack([a1x, a1y, a2x, a2y])
+            return _stack([a1x, a1y, a2x, a2y])
         r = p.resonator
         sr = r.stiffness * (q[4] - q[3]) + r.damping * (v[4] - v[3])
         a2x = (sx + fx - h2x) / p.outer_mass
         a2y = (sy + fy - h2y + sr) / p.outer_mass
         ar = -sr / r.mass
-        return jnp.stack([a1x, a1y, a2x, a2y, ar])
+        return _stack([a1x, a1y, a2x, a2y, ar])
 
     def derivative(
         self, t: ArrayLike, y: Array, kinematics: tuple[Array, Array, Array, Array]
     ) -> Array:
         """dy/dt at state `y`, given the `ball_kinematics` of its angles."""
         n = self.n_dof
-        return jnp.concatenate(
-            [y[n : 2 * n], self._accelerations(y, kinematics), self.angle_rates(t)]
+        rates = self.angle_rates(t)
+        rates = jnp.broadcast_to(
+            rates.reshape(rates.shape + (1,) * (y.ndim - rates.ndim)), (3,) + y.shape[1:]
         )
+        return jnp.concatenate([y[n : 2 * n], self._accelerations(y, kinematics), rates])
 
     def angle_rates(self, t: ArrayLike) -> Array:
         """d/dt of (cage, shaft, spin) angles (rad/s)."""
         cage = self.cage_rate
         if self.params.slip is not None:
             cage = cage * self.params.slip.speed_factor(jnp.asarray(t), self.cage_rate)
-        return jnp.stack([cage, self.shaft_rate, self.spin_rate])
+        return _stack([cage, self.shaft_rate, self.spin_rate])
 
     def initial_state(self, cage_angle: ArrayLike = 0.0) -> Array:
         """Static equilibrium of the healthy bearing under the load, at rest (state vector).
@@ -289,6 +361,13 @@ class BearingModel(eqx.Module):
         q = [0.0, y2 + e, 0.0, y2] + [y2] * (n - 4)
         angles = [cage_angle, 0.0, 0.0]
         return jnp.stack([jnp.asarray(a, dtype=e.dtype) for a in q + [0.0] * n + angles])
+
+
+def _stack(xs: list) -> Array:
+    """`jnp.stack` along a new leading axis, broadcasting the entries to one shape first (in
+    the batched layout some are per configuration and some shared)."""
+    shape = jnp.broadcast_shapes(*(jnp.shape(x) for x in xs))
+    return jnp.stack([jnp.broadcast_to(x, shape) for x in xs])
 
 
 def vector_field(t: ArrayLike, y: Array, args: BearingModel) -> Array:

@@ -191,24 +191,36 @@ def _rk4_constant_rates(model, z, origin, dt, n_steps, unroll):
     half, sixth = 0.5 * dt, dt / 6.0
 
     def kinematics(z):
-        return model.ball_kinematics(z[2 * n :] + origin[2 * n :])
+        return model.angle_kinematics(z[2 * n :] + origin[2 * n :])
 
     def field(z, kin):
-        return model.derivative(0.0, z + origin, kin)
+        return model.derivative(0.0, z + origin, model.expand_kinematics(kin))
+
+    rates = model.angle_rates(0.0)
+    rates = rates.reshape(rates.shape + (1,) * (z.ndim - 1))
+
+    def midpoint_kinematics(z):
+        # Stage 2's angles: z's plus half a step at the constant rates, as z + half * k1
+        # computes them (k1's angle rows are these rates), so the same bits.
+        return model.angle_kinematics(z[2 * n :] + half * rates + origin[2 * n :])
 
     def step(carry, _):
-        z, kin1 = carry
+        # The kinematics of both stage pairs come in the carry, computed once each by the
+        # step before: XLA:CPU then keeps them in memory instead of recomputing them (the
+        # trigonometry and defect windows) inside each stage that reads them.
+        z, kin1, kin2 = carry
         k1 = field(z, kin1)
         z2 = z + half * k1
-        kin2 = kinematics(z2)
         k2 = field(z2, kin2)
         k3 = field(z + half * k2, kin2)
         z4 = z + dt * k3
         kin4 = kinematics(z4)
         k4 = field(z4, kin4)
-        return (z + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4), kin4), None
+        z = z + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        return (z, kin4, midpoint_kinematics(z)), None
 
-    (z, _), _ = jax.lax.scan(step, (z, kinematics(z)), None, length=n_steps, unroll=unroll)
+    init = (z, kinematics(z), midpoint_kinematics(z))
+    (z, _, _), _ = jax.lax.scan(step, init, None, length=n_steps, unroll=unroll)
     return z
 
 

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import bearing_jax as bj
-from bearing_jax.contact import race_contact_constants, three_halves_power
+from bearing_jax.contact import race_contact_constants, smooth_max0, three_halves_power
+from bearing_jax.model import sin_cos
 
 
 def test_hertz_constant_6205_near_physics_notes():
@@ -63,3 +64,26 @@ def test_gradient_finite_out_of_contact():
     assert float(jax.jvp(lambda d: bj.hertz_force(d, 9.4e9, 5e-8), (3e-6,), (1.0,))[1]) == (
         pytest.approx(float(g(3e-6)))
     )
+
+
+def test_polynomial_softplus_matches_libm_to_a_few_ulp():
+    # The hot loop's softplus and logistic avoid libm calls (XLA:CPU does not vectorise
+    # them): they must still be the functions, to a few ulp, across the contact's range.
+    u = jnp.concatenate([jnp.linspace(-40.0, 40.0, 20001), jnp.array([-1e-12, 0.0, 1e-12])])
+    soft = smooth_max0(u, 1.0)
+    exact = jax.nn.softplus(u)
+    ulp = np.spacing(np.abs(np.asarray(exact)))
+    assert np.max(np.abs(np.asarray(soft - exact)) / ulp) <= 4
+    slope = jax.vmap(jax.grad(lambda x: smooth_max0(x, 1.0)))(u)
+    np.testing.assert_allclose(
+        np.asarray(slope), np.asarray(jax.nn.sigmoid(u)), rtol=1e-15, atol=1e-300
+    )
+
+
+def test_polynomial_sin_cos_matches_libm():
+    x = jnp.concatenate([jnp.linspace(-50.0, 50.0, 100001), jnp.array([0.0, np.pi, 2 * np.pi])])
+    s, c = sin_cos(x)
+    np.testing.assert_allclose(np.asarray(s), np.sin(np.asarray(x)), rtol=0, atol=4e-16)
+    np.testing.assert_allclose(np.asarray(c), np.cos(np.asarray(x)), rtol=0, atol=4e-16)
+    ds = jax.vmap(jax.grad(lambda v: sin_cos(v)[0]))(x[:5])
+    np.testing.assert_allclose(np.asarray(ds), np.cos(np.asarray(x[:5])), atol=4e-16)

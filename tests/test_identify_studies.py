@@ -46,9 +46,7 @@ def test_synthetic_recovery_quick(tmp_path):
         assert case["width_est"] > 0 and case["depth_est"] > 0 and case["seconds"] > 0
         assert case["history"] and isinstance(case["converged"], bool)
         # The signed error is what the table says it is.
-        assert case["width_err_pct"] == pytest.approx(
-            100 * (case["width_est"] / case["width"] - 1)
-        )
+        assert case["width_err_pct"] == pytest.approx(100 * (case["width_est"] / case["width"] - 1))
     assert "case 1/" in proc.stderr  # progress goes to stderr
 
 
