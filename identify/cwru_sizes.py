@@ -44,6 +44,7 @@ import bearing_jax as bj
 from bearing_jax.data import CWRU_CATALOG, load_recording
 from bearing_jax.diagnose import diagnose
 from bearing_jax.identify import Bounds, IdentifyOptions, LossWeights, identify, residuals
+from bearing_jax.identify.interval import entry_exit_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 CWRU_DIR = ROOT / ".." / "shared" / "data" / "cwru"
@@ -92,6 +93,43 @@ def finite_or_none(obj):
     if isinstance(obj, list | tuple):
         return [finite_or_none(v) for v in obj]
     return obj
+
+
+def interval_row(record: int, rec) -> dict:
+    """The model-free entry-exit interval width of one record (`identify.interval`)."""
+    entry = CWRU_CATALOG[record]
+    iv = entry_exit_interval(rec.signal, rec.fs, rec.rpm)
+    nominal = entry.diameter_in * 25.4e-3
+    return {
+        "record": record,
+        "fault": entry.fault,
+        "nominal_mm": nominal * 1e3,
+        "fs": rec.fs,
+        **iv.as_dict(),
+        "width_err_pct": 100.0 * (iv.width_m / nominal - 1.0) if iv.resolved else None,
+    }
+
+
+def interval_markdown(rows: list[dict]) -> str:
+    lines = [
+        "",
+        "Model-free entry-exit interval (`bearing_jax.identify.interval`: whitened squared-envelope"
+        " autocorrelation; width = rolling speed x interval; unresolved below 3 samples):",
+        "",
+        "| record | fault | nominal mm | fs kHz | interval ms | width mm | err % "
+        "| resolves from mm |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        if r["resolved"]:
+            read = f"{r['interval_ms']:.3f} | {r['width_mm']:.3f} | {r['width_err_pct']:+.0f}"
+        else:
+            read = "unresolved | - | -"
+        lines.append(
+            f"| {r['record']} | {r['fault']} | {r['nominal_mm']:.3f} | {r['fs'] / 1e3:g} "
+            f"| {read} | {r['min_width_mm']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def fit_record(
@@ -337,6 +375,7 @@ def main(argv: list[str] | None = None) -> int:
     cache: dict = {}
     results = [fit_record(r, c, options, args.data, log, cache) for r in records for c in configs]
     checks = order_checks(results)
+    intervals = [interval_row(r, cache[r][0]) for r in records]
     settings = {
         "records": records,
         "configs": configs,
@@ -348,13 +387,14 @@ def main(argv: list[str] | None = None) -> int:
         "total_seconds": time.perf_counter() - start,
     }
     args.out.mkdir(parents=True, exist_ok=True)
-    md = markdown(results, checks, settings, info)
+    md = markdown(results, checks, settings, info) + interval_markdown(intervals)
     (args.out / "cwru_sizes.md").write_text(md)
     payload = {
         "machine": info,
         "settings": settings,
         "order_checks": checks,
         "results": results,
+        "intervals": intervals,
     }
     (args.out / "cwru_sizes.json").write_text(
         json.dumps(finite_or_none(payload), indent=2, allow_nan=False) + "\n"

@@ -1,5 +1,7 @@
 """Defect-size identification: features, loss, parameterisation, fit, CLI."""
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -210,3 +212,43 @@ def test_cli_identify_bad_input_exits_2(tmp_path, capsys, recording):
     err = capsys.readouterr().err
     assert "periods" in err and "Traceback" not in err
     assert main(["identify", str(short), "--fault", "ball"]) == 2
+
+
+def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
+    path = tmp_path / "outer.npz"
+    np.savez(path, signal=recording, fs=FS, rpm=RPM)
+    png = tmp_path / "fit.png"
+    argv = [
+        "identify",
+        str(path),
+        "--fault",
+        "outer",
+        "--starts",
+        "3",
+        "--json",
+        "--plot",
+        str(png),
+    ]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)  # stdout is exactly one JSON value
+    assert set(out) == set(identify_keys())
+    assert out["converged"] is True
+    assert abs(out["width_mm"] / (TRUE_WIDTH * 1e3) - 1) < 0.05
+    assert abs(out["depth_um"] / (TRUE_DEPTH * 1e6) - 1) < 0.10
+    assert "iteration" in captured.err and "warning" not in captured.err
+    assert png.stat().st_size > 10_000
+
+
+def identify_keys():
+    return (
+        "width_mm",
+        "depth_um",
+        "width_std_mm",
+        "depth_std_um",
+        "rpm",
+        "loss",
+        "converged",
+        "iterations",
+        "seconds",
+    )

@@ -4,6 +4,7 @@ Reads every format `bearing_jax.data.load_recording` reads, checks that the diag
 not contradict the fault asked for, fits with `bearing_jax.identify.identify` (a progress
 line per iteration on stderr), and prints a summary or, with `--json`, exactly
 `{width_mm, depth_um, width_std_mm, depth_std_um, rpm, loss, converged, iterations, seconds}`.
+Also reports on stderr the model-free entry-exit interval (`identify.interval`) as a check.
 Exit codes: 0 converged, 1 the fit did not converge (the JSON still says so), 2 bad input.
 """
 
@@ -124,6 +125,21 @@ def run(args: argparse.Namespace) -> int:
         print(
             f"loss {out['loss']:.4g}, {'converged' if out['converged'] else 'NOT converged'} "
             f"after {out['iterations']} iterations, {out['seconds']:.1f} s"
+        )
+    from ..identify.interval import entry_exit_interval
+
+    iv = entry_exit_interval(recording.signal, recording.fs, rpm, bearing_name=bearing_name)
+    if iv.resolved:
+        note(
+            f"model-free check: entry-exit interval {iv.interval_s * 1e3:.3f} ms, i.e. a width of"
+            f" {iv.width_m * 1e3:.3f} +- {iv.width_std_m * 1e3:.3f} mm",
+            quiet=args.quiet,
+        )
+    else:
+        note(
+            "model-free check: no entry-exit interval resolved (a defect narrower than"
+            f" {iv.min_width_m * 1e3:.2f} mm at this sample rate, or no clear pair of events)",
+            quiet=args.quiet,
         )
     for warning in result.warnings():
         note(f"warning: {warning}", quiet=False)
