@@ -5,18 +5,22 @@ For each record present in `../shared/data/cwru` (inner race 105-109 and 209, ou
 135 and 234; drive-end channel, in g: the loss is free of the transfer path, so units do not
 matter), the speed comes from the diagnosis (`diagnose(...).rpm`, the speed whose kinematic
 frequencies fit the fault lines, as `bearing-jax identify` does), and width and d_r are fitted in
-four model variants:
+five model variants:
 
 - `flat`: the paper's model, a flat extra clearance d_r over the width;
 - `ball`: d_r capped at the depth a ball can reach into a pit of that width (w^2 / (8 r));
 - `flat+res`, `ball+res`: the same with a housing resonator at 3.5 kHz
   (`ModelParameters(resonator=Resonator(frequency_hz=3500.0))`), the measured channel then being
-  the resonator's acceleration.
+  the resonator's acceleration;
+- `ball+res+interval`: `ball+res` with `IdentifyOptions(interval_prior=True)`: where the record
+  resolves an entry-exit interval, the model-free width it implies enters the loss (added after
+  the other four had been measured, once the interval read-out was seen to work on real records).
 
-`ball+res` is the variant chosen beforehand as the principled one (see identify/README.md): the
-EDM pits are 0.28 mm deep, far deeper than a 7.94 mm ball can sink into them, so only the ball
-profile describes their geometry, and the real accelerometer sees the impacts through a
-structural resonance near 3-4 kHz (physics.md), which the band features (400 Hz - 0.45 fs) read.
+The model-free interval width of every record is tabulated too. `ball+res` is the variant chosen
+beforehand as the principled one (see identify/README.md): the EDM pits are 0.28 mm deep, far
+deeper than a 7.94 mm ball can sink into them, so only the ball profile describes their geometry,
+and the real accelerometer sees the impacts through a structural resonance near 3-4 kHz
+(physics.md), which the band features (400 Hz - 0.45 fs) read.
 
     .venv/bin/python identify/cwru_sizes.py --out /tmp/cw
     .venv/bin/python identify/cwru_sizes.py --config ball+res --records 130 234
@@ -51,11 +55,13 @@ CWRU_DIR = ROOT / ".." / "shared" / "data" / "cwru"
 RECORDS = {"inner": (105, 106, 107, 108, 109, 209), "outer": (130, 131, 132, 133, 135, 234)}
 QUICK_RECORDS = (130, 209)
 INCH = 25.4e-3  # m
+# variant: (profile, resonator, interval prior)
 CONFIGS = {
-    "flat": ("flat", False),
-    "ball": ("ball", False),
-    "flat+res": ("flat", True),
-    "ball+res": ("ball", True),
+    "flat": ("flat", False, False),
+    "ball": ("ball", False, False),
+    "flat+res": ("flat", True, False),
+    "ball+res": ("ball", True, False),
+    "ball+res+interval": ("ball", True, True),
 }
 PRINCIPLED = "ball+res"
 GROUPS = ("bands", "raw_lines", "envelope_lines")
@@ -137,7 +143,7 @@ def fit_record(
 ) -> dict:
     """Diagnose (once per record) and fit one record in one model variant."""
     entry = CWRU_CATALOG[record]
-    profile, resonator = CONFIGS[config]
+    profile, resonator, interval_prior = CONFIGS[config]
     if record not in cache:
         rec = load_recording(data_dir / f"{record}.mat", channel="DE")
         found = diagnose(rec.signal, rec.fs, rec.rpm, bearing="6205")
@@ -152,7 +158,10 @@ def fit_record(
     if resonator:
         params = bj.ModelParameters(resonator=bj.Resonator(frequency_hz=RESONATOR_HZ))
     opts = IdentifyOptions(
-        n_starts=options.n_starts, max_iterations=options.max_iterations, profile=profile
+        n_starts=options.n_starts,
+        max_iterations=options.max_iterations,
+        profile=profile,
+        interval_prior=interval_prior,
     )
     nominal = entry.diameter_in * INCH
     out = {
@@ -338,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
         "--config",
         choices=sorted(CONFIGS),
         action="append",
-        help="model variant(s); repeat for several (default: all four; quick: ball+res)",
+        help="model variant(s); repeat for several (default: all; quick: ball+res)",
     )
     p.add_argument("--max-iterations", type=int, default=None, help="default 25 (quick: 3)")
     p.add_argument("--starts", type=int, default=None, help="initial guesses (default 5; quick 1)")

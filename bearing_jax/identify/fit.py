@@ -51,10 +51,14 @@ from .features import (
     features,
     recording_features,
 )
-from .loss import LossWeights, residuals
+from .interval import entry_exit_interval
+from .loss import LossWeights, Residuals, residuals
 from .parameters import Bounds, to_physical, to_unconstrained
 
 MIN_FAULT_PERIODS = 20
+# The model-free interval width's systematic error, as measured: +5 to +17 % on the paper's
+# flat model at 48 kHz, +4 to +10 % on the CWRU records it resolves (interval.py).
+INTERVAL_RELATIVE_ERROR = 0.1
 
 
 class IdentifyOptions(eqx.Module):
@@ -76,6 +80,12 @@ class IdentifyOptions(eqx.Module):
         coherent_raw_lines: read the recording's raw-spectrum lines from its whole length
             (True: far above sensor noise) or average them over the windows like the other
             features (False: for a recording whose speed wanders); see `recording_features`.
+        interval_prior: where the recording resolves an entry-exit interval
+            (`interval.entry_exit_interval`), add the model-free width it implies to the loss
+            as one residual, (width - w_interval) / sigma with sigma = 10 % of it and the
+            read-out's resolution. Off by default: for a recording of this model the spectral
+            features are far more precise; on real records they are confounded by the
+            transfer path, and the interval is not.
         method: "lm" (Levenberg-Marquardt through optax) or "adam".
         learning_rate: Adam's peak learning rate; LM's step scale.
         trust_radius: largest step in the unconstrained parameters.
@@ -91,6 +101,7 @@ class IdentifyOptions(eqx.Module):
     step_deg: float = 0.01
     profile: str = "flat"
     coherent_raw_lines: bool = True
+    interval_prior: bool = False
     method: str = "lm"
     learning_rate: float = 1.0
     trust_radius: float = 1.0
@@ -213,6 +224,21 @@ class _Problem(eqx.Module):
     step_deg: float = eqx.field(static=True)
     settle: float = eqx.field(static=True)
     rpm: Array
+    # The model-free width and its error (m), or nan: an extra residual when finite.
+    interval_width: Array
+    interval_sigma: Array
+
+    def residuals(self, u: Array, recorded: Features) -> tuple[Array, Residuals, Features]:
+        """The residual vector at u (the feature residuals, then the interval prior's), the
+        feature fit and the simulated features."""
+        sim = self.simulated_features(u)
+        out = residuals(recorded, sim, self.weights)
+        width = to_physical(u, self.bounds, self.rpm).width
+        known = jnp.isfinite(self.interval_width)
+        prior = jnp.where(
+            known, (width - jnp.where(known, self.interval_width, 0.0)) / self.interval_sigma, 0.0
+        )
+        return jnp.concatenate([out.residuals, prior[None]]), out, sim
 
     def simulated_features(self, u: Array) -> Features:
         p = to_physical(u, self.bounds, self.rpm)
@@ -245,22 +271,17 @@ def _evaluate(u: Array, problem: _Problem, recorded: Features) -> _Evaluation:
     """Residuals, their forward-mode Jacobian, and the simulated features at u."""
 
     def residual_vector(u):
-        sim = problem.simulated_features(u)
-        out = residuals(recorded, sim, problem.weights)
-        return out.residuals, (out, sim)
+        r, out, sim = problem.residuals(u, recorded)
+        return r, (r, out, sim)
 
-    jac, (out, sim) = jax.jacfwd(residual_vector, has_aux=True)(u)
-    return _Evaluation(jac, out.residuals, out.gain, out.noise, sim)
+    jac, (r, out, sim) = jax.jacfwd(residual_vector, has_aux=True)(u)
+    return _Evaluation(jac, r, out.gain, out.noise, sim)
 
 
 @eqx.filter_jit
 def _start_losses(starts: Array, problem: _Problem, recorded: Features) -> Array:
     """The loss at each row of `starts`: one vmapped batch of simulations."""
-
-    def loss(u):
-        return residuals(recorded, problem.simulated_features(u), problem.weights).loss
-
-    return jax.vmap(loss)(starts)
+    return jax.vmap(lambda u: jnp.sum(problem.residuals(u, recorded)[0] ** 2))(starts)
 
 
 _recording_features = eqx.filter_jit(recording_features)
@@ -321,6 +342,7 @@ def identify(
         step_deg=float(options.step_deg),
         settle=float(options.settle),
         rpm=jnp.asarray(rpm),
+        **_interval_prior(x, fs, rpm, geometry, options),
     )
     recorded = _recording_features(
         jnp.asarray(x), fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
@@ -402,6 +424,17 @@ def identify(
         simulated=ev.simulated,
         at_bound=_at_bound(u, bounds),
     )
+
+
+def _interval_prior(x, fs, rpm, geometry, options) -> dict:
+    nan = jnp.asarray(math.nan)
+    if not options.interval_prior:
+        return {"interval_width": nan, "interval_sigma": jnp.asarray(1.0)}
+    iv = entry_exit_interval(x, fs, rpm, bearing_name=geometry)
+    if not iv.resolved:
+        return {"interval_width": nan, "interval_sigma": jnp.asarray(1.0)}
+    sigma = math.hypot(iv.width_std_m, INTERVAL_RELATIVE_ERROR * iv.width_m)
+    return {"interval_width": jnp.asarray(iv.width_m), "interval_sigma": jnp.asarray(sigma)}
 
 
 def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:
