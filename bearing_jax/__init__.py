@@ -32,6 +32,7 @@ from .noise import add_sensor_noise as add_sensor_noise
 from .simulate import Simulation as Simulation
 from .simulate import SimulationError as SimulationError
 from .simulate import simulate as simulate
+from .simulate import simulate_batch as simulate_batch
 from .sweep import SweepResult as SweepResult
 from .sweep import load_sweep as load_sweep
 from .sweep import sweep as sweep

@@ -131,10 +131,12 @@ class Slip(eqx.Module):
 
     def speed_factor(self, t: Array, cage_rate: Array) -> Array:
         """1 + g(t), the relative cage speed at time t (s), cage rate in rad/s."""
-        omega = self.frequency_ratios * cage_rate
-        g = jnp.sum(jnp.cos(omega * t + self.phases), axis=0) * math.sqrt(
-            2.0 / self.phases.shape[0]
-        )
+        # Terms along axis 0, (n, *batch): cage_rate may be one rate per configuration (the
+        # batch-minor layout of `solver.integrate_rk4_batched`).
+        trailing = (1,) * jnp.ndim(cage_rate)
+        omega = self.frequency_ratios.reshape((-1,) + trailing) * cage_rate
+        phases = self.phases.reshape((-1,) + trailing)
+        g = jnp.sum(jnp.cos(omega * t + phases), axis=0) * math.sqrt(2.0 / self.phases.shape[0])
         return 1.0 + self.rms * g
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 
@@ -17,7 +18,12 @@ from .antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH, decimate
 from .defects import AbstractDefect, NoDefect
 from .geometry import BearingGeometry, bearing
 from .model import BearingModel, ModelParameters
-from .solver import integrate_diffrax, integrate_rk4, single_kernel_default
+from .solver import (
+    integrate_diffrax,
+    integrate_rk4,
+    integrate_rk4_batched,
+    single_kernel_default,
+)
 
 DEFAULT_STEP_DEG = 0.01  # the paper's step: 0.01 deg of shaft rotation
 DEFAULT_SETTLE = 0.01  # s simulated and dropped before the first output sample
@@ -78,10 +84,15 @@ def _is_float(x) -> bool:
 
 
 def _check_positive(name: str, value) -> float | None:
-    v = _concrete(value)
-    if v is not None and not (math.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be a positive finite number, got {v!r}")
-    return v
+    """`value` as a float if it is one concrete number (None if traced or an array); raises
+    ValueError if it, or any entry of a concrete array, is not positive and finite."""
+    if not isinstance(value, jax.core.Tracer):
+        arr = np.asarray(value, dtype=float)
+        bad = ~(np.isfinite(arr) & (arr > 0))
+        if np.any(bad):
+            v = float(arr.ravel()[np.flatnonzero(bad)[0]])
+            raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    return _concrete(value)
 
 
 def solver_step(rpm: float, fs: float, step_deg: float, oversample: int) -> tuple[int, float]:
@@ -138,6 +149,134 @@ def simulate(
         single_kernel: compile each internal sample's RK4 steps into one CPU kernel (see
             `integrate_rk4`); None reads `BEARING_JAX_SINGLE_KERNEL` (default on).
     """
+    model, dt, n_sub, n_internal, n_out, first = _prepare(
+        defect,
+        rpm,
+        duration,
+        fs,
+        step_deg,
+        bearing_name,
+        params,
+        settle,
+        oversample,
+        step_rpm,
+        dtype,
+    )
+    every = max(1, n_internal // 100) if progress is not None else 1
+    single_kernel = single_kernel_default() if single_kernel is None else bool(single_kernel)
+    with _progress_sink(progress):
+        return _simulate(
+            model,
+            dt,
+            n_sub,
+            n_internal,
+            n_out,
+            first,
+            oversample,
+            float(fs),
+            solver,
+            rtol,
+            atol,
+            throw,
+            checkpoint,
+            _report_progress if progress is not None else None,
+            every,
+            single_kernel,
+        )
+
+
+def simulate_batch(
+    defect: AbstractDefect | None = None,
+    *,
+    rpm: ArrayLike,
+    duration: float,
+    fs: float = 12_000.0,
+    step_deg: float = DEFAULT_STEP_DEG,
+    bearing_name: BearingGeometry | str = "6205",
+    params: ModelParameters | None = None,
+    settle: float = DEFAULT_SETTLE,
+    oversample: int = DEFAULT_OVERSAMPLE,
+    step_rpm: float | None = None,
+    dtype=None,
+    throw: bool = True,
+    checkpoint: bool = True,
+    progress: Callable[[float], None] | None = None,
+    single_kernel: bool | None = None,
+) -> Simulation:
+    """`simulate` for B configurations at once, on the batch-minor RK4 loop.
+
+    The defect's array fields (e.g. width and depth, m) and `rpm` (rev/min) are each either
+    one value for all configurations or a 1-D array of B values, one per configuration;
+    everything else (parameters, bearing, step) is shared. The solver step (s) and its
+    count are shared too: they come from `step_rpm` (default: the fastest of `rpm`, which
+    must then be concrete), as in a sweep. Returns a `Simulation` whose arrays carry the
+    batch first, as `jax.vmap` of `simulate` (fixed-step RK4) would, and equal to it to
+    rounding (~1e-15 relative); `throw` raises if any configuration is not finite.
+
+    Faster than that vmap (see `solver.integrate_rk4_batched`: the configurations, not the
+    balls, fill the vector lanes); differentiable like `simulate` (`jax.jacfwd`,
+    `jax.grad` with respect to widths, depths or speeds).
+    """
+    if step_rpm is None:
+        if isinstance(rpm, jax.core.Tracer):
+            raise ValueError("rpm is traced: pass step_rpm (a Python float) to fix the step count")
+        step_rpm = float(np.max(np.asarray(rpm)))
+    model, dt, n_sub, n_internal, n_out, first = _prepare(
+        defect,
+        rpm,
+        duration,
+        fs,
+        step_deg,
+        bearing_name,
+        params,
+        settle,
+        oversample,
+        step_rpm,
+        dtype,
+    )
+    leaves = jax.tree.leaves((model.defect, model.shaft_rate))
+    shapes = {jnp.shape(x) for x in leaves} - {()}
+    if len(shapes) != 1 or len(next(iter(shapes))) != 1:
+        raise ValueError(
+            "simulate_batch: the defect's fields and rpm must be scalars or 1-D arrays of one "
+            f"length B (at least one of them), got shapes {sorted(shapes)}"
+        )
+    every = max(1, n_internal // 100) if progress is not None else 1
+    single_kernel = single_kernel_default() if single_kernel is None else bool(single_kernel)
+    with _progress_sink(progress):
+        return _simulate_batch(
+            model,
+            dt,
+            n_sub,
+            n_internal,
+            n_out,
+            first,
+            oversample,
+            float(fs),
+            throw,
+            checkpoint,
+            _report_progress if progress is not None else None,
+            every,
+            single_kernel,
+        )
+
+
+def _prepare(
+    defect,
+    rpm,
+    duration,
+    fs,
+    step_deg,
+    bearing_name,
+    params,
+    settle,
+    oversample,
+    step_rpm,
+    dtype,
+):
+    """Checked arguments of `simulate`: the model (float leaves as `dtype` arrays), the step
+    dt (s), sub-steps per internal sample, internal and output sample counts, and the
+    internal index of the first output sample."""
     geometry = bearing(bearing_name)
     defect = NoDefect() if defect is None else defect
     rpm_value = _check_positive("rpm", rpm)
@@ -170,29 +309,14 @@ def simulate(
     # depth or speed changes.
     dtype = jnp.result_type(float) if dtype is None else dtype
     model = jax.tree.map(lambda x: jnp.asarray(x, dtype) if _is_float(x) else x, model)
-    dt = jnp.asarray(dt, dtype)
-    every = max(1, n_internal // 100) if progress is not None else 1
-    single_kernel = single_kernel_default() if single_kernel is None else bool(single_kernel)
+    return model, jnp.asarray(dt, dtype), n_sub, n_internal, n_out, first
+
+
+@contextlib.contextmanager
+def _progress_sink(progress):
     _PROGRESS.sink = progress
     try:
-        return _simulate(
-            model,
-            dt,
-            n_sub,
-            n_internal,
-            n_out,
-            first,
-            oversample,
-            fs,
-            solver,
-            rtol,
-            atol,
-            throw,
-            checkpoint,
-            _report_progress if progress is not None else None,
-            every,
-            single_kernel,
-        )
+        yield
     finally:
         if progress is not None:
             jax.effects_barrier()  # deliver every report before the sink goes
@@ -219,9 +343,9 @@ def _report_progress(k, n) -> None:
 def _check_defect_fits(defect: AbstractDefect, geometry: BearingGeometry) -> None:
     if isinstance(defect, NoDefect):
         return
-    width = _concrete(defect.width)
-    if width is None:
+    if isinstance(defect.width, jax.core.Tracer):
         return
+    width = float(np.max(np.asarray(defect.width)))  # the widest of a batch
     span = width / float(defect.race_radius(geometry))
     if span >= geometry.ball_spacing:
         spacing_mm = geometry.ball_spacing * float(defect.race_radius(geometry)) * 1e3
@@ -274,6 +398,69 @@ def _simulate(
         ys = integrate_diffrax(
             model, y0, internal_dt, n_internal, solver, t0=t0, rtol=rtol, atol=atol
         )
+    sim = _outputs(y0, ys, internal_dt, n, n_out, first, oversample)
+    return _finish(sim, throw, fs, model.shaft_rate, dt, n_sub)
+
+
+@eqx.filter_jit
+def _simulate_batch(
+    model,
+    dt,
+    n_sub,
+    n_internal,
+    n_out,
+    first,
+    oversample,
+    fs,
+    throw,
+    checkpoint,
+    progress,
+    progress_every,
+    single_kernel,
+):
+    internal_dt = dt * n_sub
+    t0 = -first * internal_dt
+    # The initial states, one per configuration, by vmap over the batched leaves (the defect's
+    # and the speed's; a parameter array such as Slip's phases is shared even if it happens to
+    # have B entries): the same code and bits as `_simulate`'s.
+    n = model.n_dof
+
+    def start(defect, shaft_rate):
+        m = eqx.tree_at(lambda m: (m.defect, m.shaft_rate), model, (defect, shaft_rate))
+        y0 = m.initial_state(m.cage_rate * t0)
+        return y0.at[2 * n + 1].set(m.shaft_rate * t0).at[2 * n + 2].set(m.spin_rate * t0)
+
+    def axis(x):
+        return 0 if jnp.ndim(x) == 1 else None
+
+    y0 = jax.vmap(start, in_axes=(jax.tree.map(axis, model.defect), axis(model.shaft_rate)))(
+        model.defect, model.shaft_rate
+    )  # (B, state)
+    ys = integrate_rk4_batched(
+        model,
+        y0.T,
+        dt,
+        n_internal,
+        n_sub,
+        t0=t0,
+        checkpoint=checkpoint,
+        progress=progress,
+        progress_every=progress_every,
+        single_kernel=single_kernel,
+    )  # (n_internal, state, B)
+    # Post-processing per configuration, as under vmap (FFT convolutions along time).
+    sim = jax.vmap(
+        lambda y0, ys: _outputs(y0, ys, internal_dt, n, n_out, first, oversample),
+        in_axes=(0, 2),
+    )(y0, ys)
+    batch = y0.shape[0]
+    shaft_rate = jnp.broadcast_to(model.shaft_rate, (batch,))
+    return _finish(sim, throw, fs, shaft_rate, jnp.broadcast_to(dt, (batch,)), n_sub)
+
+
+def _outputs(y0, ys, internal_dt, n, n_out, first, oversample) -> dict:
+    """Anti-aliased, decimated outputs of one trajectory: `y0` (state,) and the states `ys`
+    (n_internal, state) at the ends of the internal samples, each `internal_dt` s long."""
     ys = jnp.concatenate([y0[None], ys])
     positions, velocities = ys[1:, :n], ys[1:, n : 2 * n]
     # Exact interval-mean acceleration: the first anti-aliasing stage.
@@ -286,28 +473,28 @@ def _simulate(
     acc = decimate(accelerations, oversample, n_out, first, midpoint=True)
     pos, vel = points[:, :n], points[:, n:]
     out = jnp.concatenate([points, acc], axis=1)
-    signal = acc[:, 4] if n == 5 else acc[:, 3]
-    finite = jnp.all(jnp.isfinite(out))
+    return {
+        "signal": acc[:, 4] if n == 5 else acc[:, 3],
+        "accel_x": acc[:, 2],
+        "accel_y": acc[:, 3],
+        "inner_displacement": pos[:, 0:2],
+        "outer_displacement": pos[:, 2:4],
+        "inner_velocity": vel[:, 0:2],
+        "outer_velocity": vel[:, 2:4],
+        "inner_acceleration": acc[:, 0:2],
+        "outer_acceleration": acc[:, 2:4],
+        "finite": jnp.all(jnp.isfinite(out)),
+    }
+
+
+def _finish(sim: dict, throw, fs, shaft_rate, dt, n_sub) -> Simulation:
     if throw:
-        signal = eqx.error_if(
-            signal,
-            ~finite,
+        sim["signal"] = eqx.error_if(
+            sim["signal"],
+            ~sim["finite"],
             "the simulated state is not finite: the solver step is too large for the contact "
             "stiffness (try a smaller step_deg), or the load, depth or parameters are unphysical",
         )
     return Simulation(
-        signal=signal,
-        accel_x=acc[:, 2],
-        accel_y=acc[:, 3],
-        inner_displacement=pos[:, 0:2],
-        outer_displacement=pos[:, 2:4],
-        inner_velocity=vel[:, 0:2],
-        outer_velocity=vel[:, 2:4],
-        inner_acceleration=acc[:, 0:2],
-        outer_acceleration=acc[:, 2:4],
-        fs=fs,
-        rpm=model.shaft_rate * (60.0 / (2.0 * jnp.pi)),
-        dt=dt,
-        n_substeps=n_sub,
-        finite=finite,
+        **sim, fs=fs, rpm=shaft_rate * (60.0 / (2.0 * jnp.pi)), dt=dt, n_substeps=n_sub
     )

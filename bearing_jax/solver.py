@@ -129,7 +129,92 @@ def integrate_rk4(
     (2-3x faster for one trajectory, 3-10x for gradients; the same arithmetic, results agree
     to rounding). Forward and reverse mode (`jax.jvp`, `jax.grad`) keep their sweeps in single
     kernels too. Other platforms ignore it.
+
+    `integrate_rk4_batched` runs many configurations at once, batch-minor.
     """
+    return _integrate_rk4(
+        model,
+        y0,
+        dt,
+        n_samples,
+        n_substeps,
+        t0=t0,
+        checkpoint=checkpoint,
+        unroll=unroll,
+        progress=progress,
+        progress_every=progress_every,
+        single_kernel=single_kernel,
+    )
+
+
+def integrate_rk4_batched(
+    model: BearingModel,
+    y0: Array,
+    dt: Array,
+    n_samples: int,
+    n_substeps: int,
+    *,
+    t0: Array | float = 0.0,
+    checkpoint: bool = True,
+    unroll: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+    progress_every: int = 1,
+    single_kernel: bool | None = None,
+) -> Array:
+    """`integrate_rk4` for B configurations at once, with the batch as the last (minor) axis.
+
+    `y0` has shape (state_size, B); each array leaf of `model` is either shared (a scalar,
+    or the shape it has for one configuration) or one value per configuration, shape (B,)
+    (e.g. the defect's width and depth, the shaft speed): the model code broadcasts ball
+    arrays (n_balls, B) against them. The step `dt` (s), `t0` (s), `n_samples` and
+    `n_substeps` are shared. Returns shape (n_samples, state_size, B); configuration b
+    equals `integrate_rk4` of its own model and `y0[:, b]` to rounding.
+
+    Why not `jax.vmap(integrate_rk4)`: vmap puts the batch on the major axis (state
+    (B, state_size), balls (B, n_balls)), so XLA:CPU vectorises each configuration's 9
+    balls (two 4-lane vectors and a masked remainder) and not the configurations; here the
+    innermost axis is the batch, so every vector lane is a configuration (measured ~1.6x
+    fewer ns per step and configuration at B = 64). The single-kernel treatment, the
+    checkpointing, float32 deviations and differentiation (forward and reverse) are those of
+    `integrate_rk4`.
+    """
+    y0 = jnp.asarray(y0)
+    if y0.ndim != 2 or y0.shape[0] != model.state_size:
+        raise ValueError(
+            f"integrate_rk4_batched: y0 must have shape (state_size={model.state_size}, B), "
+            f"got {y0.shape}"
+        )
+    return _integrate_rk4(
+        model,
+        y0,
+        dt,
+        n_samples,
+        n_substeps,
+        t0=t0,
+        checkpoint=checkpoint,
+        unroll=unroll,
+        progress=progress,
+        progress_every=progress_every,
+        single_kernel=single_kernel,
+    )
+
+
+def _integrate_rk4(
+    model,
+    y0,
+    dt,
+    n_samples,
+    n_substeps,
+    *,
+    t0,
+    checkpoint,
+    unroll,
+    progress,
+    progress_every,
+    single_kernel,
+):
+    """`integrate_rk4` for a state of shape (state_size, *batch): the entries run along axis
+    0 and every operation below acts on whole rows, so trailing batch axes just come along."""
     n = model.n_dof
     dt = jnp.asarray(dt, dtype=y0.dtype)
     t0 = jnp.asarray(t0, dtype=y0.dtype)
@@ -196,8 +281,8 @@ def _rk4_constant_rates(model, z, origin, dt, n_steps, unroll):
     def field(z, kin):
         return model.derivative(0.0, z + origin, model.expand_kinematics(kin))
 
-    rates = model.angle_rates(0.0)
-    rates = rates.reshape(rates.shape + (1,) * (z.ndim - 1))
+    rates = model.angle_rates(0.0)  # (3,), or (3, B) with a speed per configuration
+    rates = rates.reshape(rates.shape + (1,) * (z.ndim - rates.ndim))
 
     def midpoint_kinematics(z):
         # Stage 2's angles: z's plus half a step at the constant rates, as z + half * k1

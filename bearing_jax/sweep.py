@@ -1,4 +1,4 @@
-"""Fault-severity sweeps: many simulations at once, vmapped, sharded over devices, resumable.
+"""Fault-severity sweeps: many simulations at once, batched, sharded over devices, resumable.
 
 `sweep` simulates every configuration (defect width, defect depth, shaft speed) of a grid (the
 outer product width x depth x speed) or of an explicit list, and reduces each signal to the
@@ -9,7 +9,7 @@ RMS, kurtosis and crest factor, and on request the signal itself (float32).
 How it scales:
 
 - **One compilation.** Speed, width and depth are traced, so one compiled chunk serves the whole
-  sweep. Under `vmap` the number of solver steps must be static, so the step comes from the
+  sweep. In a batch the number of solver steps is shared, so the step comes from the
   fastest speed of the sweep, `step_rpm = max(rpms)`: at `step_deg` there, and the same step in
   seconds at every slower speed, which is then a slightly finer step in degrees. A loop of
   `simulate(..., step_rpm=max(rpms))` gives the same numbers (the tests check it).
@@ -19,7 +19,13 @@ How it scales:
   whatever the size of the sweep.
 - **Devices.** Each chunk is split over a 1-D `jax.sharding.Mesh` of the devices (axis
   `"configs"`): the configurations carry a `NamedSharding` over that axis and every device
-  simulates its own slice (`jax.shard_map` around the vmapped simulation; no communication).
+  simulates its own slice (`jax.shard_map` around the batched simulation; no communication).
+- **Batch-minor.** A device's configurations run through one RK4 loop whose state has the
+  configurations as its last axis (`simulate_batch`, `solver.integrate_rk4_batched`), so they
+  fill the CPU's vector lanes; equal to `jax.vmap` of `simulate` to rounding, and compiled for
+  512-bit vectors (`CPU_VECTOR_WIDTH`). Measured with 64 configurations on a loaded 2-core
+  AVX-512 Xeon: ~200-300 ns per RK4 step and configuration, against ~420-540 for the vmap of
+  `simulate`.
   The default chunk size is a multiple of the device count; another one is padded up to one.
 - **Resumable store.** With `store=DIR` every finished chunk is written at once, atomically, to
   `DIR/chunk_XXXXX.npz`; a killed sweep started again with the same arguments skips what is on
@@ -100,7 +106,7 @@ from .geometry import BearingGeometry, fault_frequencies
 from .geometry import bearing as _geometry
 from .model import ModelParameters
 from .signal import crest_factor, envelope_spectrum, harmonics, kurtosis, rms
-from .simulate import DEFAULT_STEP_DEG, simulate
+from .simulate import DEFAULT_STEP_DEG, simulate_batch
 
 __all__ = [
     "FAULTS",
@@ -124,6 +130,12 @@ CONFIGS = "configs.npy"
 DEFAULT_PER_DEVICE = 8  # configurations per device and chunk, by default
 _AXIS = "configs"  # the mesh axis the configurations are sharded over
 _DAMAGED = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)  # a chunk that won't load
+# XLA:CPU vectorises for 256-bit registers by default; on AVX-512 machines 512 bits (8 float64
+# lanes, one per configuration of the batch-minor loop) measured ~1.2x faster per step. A
+# preference only: where the CPU has no 512-bit vectors it changes nothing, and elementwise
+# results are the same bits. Set to None for XLA's default. Applied to the sweep's own jit
+# alone (the flag can otherwise only be set process-wide, through XLA_FLAGS).
+CPU_VECTOR_WIDTH: int | None = 512
 _CHUNK_RE = re.compile(r"^chunk_(\d{5,})\.npz$")
 # Per-configuration features, as stored (the signal, when kept, comes in addition).
 FEATURES = (
@@ -335,18 +347,30 @@ def _chunk_function(
     signals: bool,
     dtype,
     devices: tuple,
+    vector_width: int | None = None,
 ):
     """The jitted, sharded function from a (batch, 3) configuration array to its features.
 
     Cached on everything static, so repeated sweeps with the same settings reuse it.
+    `vector_width` (bits) is XLA:CPU's preferred vector width, used if every device is a CPU.
     """
     cls = FAULTS[fault]
     mesh = Mesh(np.asarray(devices), (_AXIS,))
 
-    def one(config, dynamic_params):
+    def reduce(signal, finite, rpm):
+        out = features(signal, fs, fault_hz(fault, geometry, rpm), n_harmonics)
+        out = {k: v if k == "fault_hz" else jnp.where(finite, v, jnp.nan) for k, v in out.items()}
+        out["finite"] = finite
+        if signals:
+            out["signal"] = signal.astype(jnp.float32)
+        return out
+
+    def local(configs, dynamic_params):
         params = None if static_params is None else eqx.combine(dynamic_params, static_params)
-        width, depth, rpm = config[0], config[1], config[2]
-        sim = simulate(
+        width, depth, rpm = configs[:, 0], configs[:, 1], configs[:, 2]
+        # All of this device's configurations in one batch-minor RK4 loop (the configurations
+        # fill the vector lanes), equal to vmap of `simulate` to rounding.
+        sim = simulate_batch(
             cls(width, depth),
             rpm=rpm,
             step_rpm=step_rpm,
@@ -358,17 +382,7 @@ def _chunk_function(
             dtype=dtype,
             throw=False,  # one bad configuration must not end the sweep: see `finite`
         )
-        out = features(sim.signal, fs, fault_hz(fault, geometry, rpm), n_harmonics)
-        out = {
-            k: v if k == "fault_hz" else jnp.where(sim.finite, v, jnp.nan) for k, v in out.items()
-        }
-        out["finite"] = sim.finite
-        if signals:
-            out["signal"] = sim.signal.astype(jnp.float32)
-        return out
-
-    def local(configs, dynamic_params):
-        return jax.vmap(one, in_axes=(0, None))(configs, dynamic_params)
+        return jax.vmap(reduce)(sim.signal, sim.finite, rpm)
 
     sharded = jax.shard_map(
         local,
@@ -377,10 +391,14 @@ def _chunk_function(
         out_specs=P(_AXIS),
         check_vma=False,  # purely per-device work; the solver's scan carries need no checks
     )
+    options = None
+    if vector_width is not None and all(d.platform == "cpu" for d in devices):
+        options = {"xla_cpu_prefer_vector_width": int(vector_width)}
     return jax.jit(
         sharded,
         in_shardings=(NamedSharding(mesh, P(_AXIS)), NamedSharding(mesh, P())),
         out_shardings=NamedSharding(mesh, P(_AXIS)),
+        compiler_options=options,
     ), mesh
 
 
@@ -534,7 +552,7 @@ def sweep(
             (and once at the start of a resumed sweep); e.g. a CLI `ProgressBar`.
         devices: the devices to shard over (default `jax.devices()`, all of every host).
         step_deg: solver step (deg of shaft rotation) at the fastest speed: the step count is
-            static under vmap, so it comes from `step_rpm = max(rpms)`, and slower speeds get
+            shared by the batch, so it comes from `step_rpm = max(rpms)`, and slower speeds get
             the same step in seconds, a slightly finer one in degrees. Each configuration
             equals `simulate(..., step_deg=step_deg, step_rpm=max(rpms))`.
         n_harmonics: lines read at 1..n_harmonics times the fault frequency.
@@ -643,6 +661,7 @@ def sweep(
             bool(signals),
             dtype,
             devices,
+            CPU_VECTOR_WIDTH,
         )
         batch_sharding = NamedSharding(mesh, P(_AXIS))
         replicated = NamedSharding(mesh, P())
