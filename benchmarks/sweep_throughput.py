@@ -1,7 +1,8 @@
-"""Batched throughput: `simulate` vmapped over width/depth configurations, per configuration.
+"""Batched throughput: width/depth configurations at once, per configuration.
 
 float64, 1750 rpm, 0.01 deg step, outer-race defects on a width x depth grid (64 by
-default). Measured in the same run, interleaved: the vmapped batch (single-kernel CPU loop
+default). Measured in the same run, interleaved: `simulate_batch` (the batch-minor loop that
+`sweep` uses, with and without 512-bit vectors), `simulate` vmapped (single-kernel CPU loop
 on and off, and float32), one trajectory of `simulate`, and the numba RK4 loop (softplus and
 hard max; one configuration per run, so its rate per configuration is its plain rate).
 Run: `python benchmarks/sweep_throughput.py [--quick] [--configs N] [--json PATH]`.
@@ -53,6 +54,16 @@ def main(argv=None) -> dict:
     f64, f32 = batched(jnp.float64), batched(jnp.float32)
     one = jax.jit(lambda w, d: signal(w, d, jnp.float64))
 
+    def batch_minor(vector_width=None):
+        options = {} if vector_width is None else {"xla_cpu_prefer_vector_width": vector_width}
+
+        def run(w, d):
+            sim = bj.simulate_batch(bj.OuterRaceDefect(w, d), dtype=jnp.float64, **kw)
+            return sim.signal
+
+        return jax.jit(run, compiler_options=options)
+
+    minor, minor512 = batch_minor(), batch_minor(512)
     f64_per_op = batched(jnp.float64, single_kernel=False)
     # The batch computes what a loop of single runs computes.
     check = np.asarray(f64(w64[:2], d64[:2]))
@@ -60,14 +71,19 @@ def main(argv=None) -> dict:
         ref = np.asarray(one(w64[i], d64[i]))
         err = np.linalg.norm(check[i] - ref) / np.linalg.norm(ref)
         assert err < 1e-10, f"vmapped and single runs differ: {err:.3g}"
+    for f in (minor, minor512):
+        err = np.max(np.abs(np.asarray(f(w64, d64)) - np.asarray(f64(w64, d64))))
+        assert err < 1e-10 * np.max(np.abs(check)), f"batch-minor and vmap differ: {err:.3g}"
 
     fns = {
+        f"simulate_batch {n_configs} f64": lambda: C.block(minor(w64, d64)),
+        f"simulate_batch {n_configs} f64 512-bit": lambda: C.block(minor512(w64, d64)),
         f"vmap {n_configs} f64": lambda: C.block(f64(w64, d64)),
         f"vmap {n_configs} f64 per-op kernels": lambda: C.block(f64_per_op(w64, d64)),
         f"vmap {n_configs} f32": lambda: C.block(f32(w32, d32)),
         "single trajectory f64": lambda: C.block(one(w64[0], d64[0])),
     }
-    configs = {k: (n_configs if k.startswith("vmap") else 1) for k in fns}
+    configs = {k: (n_configs if k.startswith(("vmap", "simulate_batch")) else 1) for k in fns}
     n_sub, dt = solver_step(C.RPM, C.FS, C.STEP_DEG, C.OVERSAMPLE)
     n_samples = int(round(duration * C.FS * C.OVERSAMPLE)) + 2 * 24 * C.OVERSAMPLE
     steps = n_samples * n_sub  # per configuration, as simulate runs them
@@ -109,9 +125,11 @@ def main(argv=None) -> dict:
     ]
     print(f"\n{duration:g} s simulated per configuration, median of {repeats} (interleaved):")
     print(C.table(rows, header))
-    best = per_config[f"vmap {n_configs} f64"]
-    target = ref is not None and ref / best >= 30.0
-    print(f"target (vmap f64 >= 30x the numba loop's rate per configuration): {target}")
+    best_f64 = min(
+        v for k, v in per_config.items() if k.startswith(("vmap", "simulate_batch")) and "f64" in k
+    )
+    target = ref is not None and ref / best_f64 >= 30.0
+    print(f"target (best batched f64 >= 30x the numba loop's rate per configuration): {target}")
     results = {
         "duration_s": duration,
         "configs": n_configs,
