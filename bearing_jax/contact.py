@@ -125,43 +125,12 @@ def _exp_neg(a: Array) -> Array:
     return p * jax.lax.bitcast_convert_type(bits, a.dtype)
 
 
-# log1p(w) / w on [0, 1] as a polynomial in t = w - 1/2, degree 20: Chebyshev interpolation
-# in extended precision, converted to powers of t (|t| <= 1/2, so Horner's scheme is stable);
-# truncation 5e-17, within 1 ulp of log1p in float64 (tested). No division, unlike atanh's.
-_LOG1P_OVER_W = (
-    0.8109302162163288,
-    -0.2885270990993239,
-    0.13260975375420264,
-    -0.06768864331096622,
-    0.03661185452319633,
-    -0.020548811918995234,
-    0.011833792107599548,
-    -0.006945394978933361,
-    0.004136179177535481,
-    -0.002491841125733458,
-    0.0015153819611634844,
-    -0.0009288581444548072,
-    0.0005730735180804914,
-    -0.0003548159867932554,
-    0.00022102728922618553,
-    -0.00014211680216249078,
-    8.989780209958553e-05,
-    -4.479432478547096e-05,
-    2.720467746257782e-05,
-    -3.839150071144104e-05,
-    2.5304555892944337e-05,
-)
-
-
 def _log1p_unit(w: Array) -> Array:
-    """log1p(w) for 0 <= w <= 1. Float64: w times a polynomial (no division, see
-    `_LOG1P_OVER_W`); float32: 2 atanh(s), s = w / (2 + w) <= 1/3, a series in s^2."""
-    if w.dtype == jnp.float64:
-        t = w - 0.5
-        acc = jnp.full_like(w, _LOG1P_OVER_W[-1])
-        for c in _LOG1P_OVER_W[-2::-1]:
-            acc = acc * t + c
-        return w * acc
+    """log1p(w) for 0 <= w <= 1, as 2 atanh(s), s = w / (2 + w) <= 1/3: a series in s^2."""
+    # A division-free degree-20 polynomial in w was tried in session 2 and measured slower
+    # everywhere (this series -> that polynomial):
+    # forward 0.091 -> 0.121 s, jax.grad 0.42 -> 0.68 s, jax.jacfwd 0.30 -> 0.52 s for a 0.2 s
+    # simulation, simulate_batch of 64 219 -> 342 ns per step and configuration.
     s = w / (2.0 + w)
     n_terms = 18 if w.dtype == jnp.float64 else 8
     return 2.0 * s * _estrin(s * s, [1.0 / (2 * k + 1) for k in range(n_terms)])

@@ -211,7 +211,8 @@ def simulate_batch(
     count are shared too: they come from `step_rpm` (default: the fastest of `rpm`, which
     must then be concrete), as in a sweep. Returns a `Simulation` whose arrays carry the
     batch first, as `jax.vmap` of `simulate` (fixed-step RK4) would, and equal to it to
-    rounding (~1e-15 relative); `throw` raises if any configuration is not finite.
+    rounding (impacts amplify last-bit differences to ~1e-11 relative in 0.01 s); `throw`
+    raises if any configuration is not finite.
 
     Faster than that vmap (see `solver.integrate_rk4_batched`: the configurations, not the
     balls, fill the vector lanes); differentiable like `simulate` (`jax.jacfwd`,

@@ -63,7 +63,9 @@ def test_batch_equals_vmap_of_simulate(cls, params):
     for key in FIELDS:
         a, b = np.asarray(getattr(ref, key)), np.asarray(getattr(new, key))
         assert a.shape == b.shape, key
-        np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12 * np.abs(a).max(), err_msg=key)
+        # Equal to rounding: vectorising over another axis may round (e.g. a division)
+        # differently, and the impacts amplify a last-bit difference to ~1e-11 in 0.01 s.
+        np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-9 * np.abs(a).max(), err_msg=key)
     np.testing.assert_array_equal(np.asarray(new.finite), np.asarray(ref.finite))
     assert new.n_substeps == ref.n_substeps and new.fs == ref.fs
 
@@ -75,7 +77,9 @@ def test_batch_shares_scalar_fields():
     ref = jax.vmap(
         lambda w, r: bj.simulate(bj.OuterRaceDefect(w, 3e-6), rpm=r, **RUN), in_axes=(0, 0)
     )(WIDTHS, RPMS)
-    np.testing.assert_allclose(new.signal, ref.signal, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(
+        new.signal, ref.signal, rtol=1e-9, atol=1e-9 * np.abs(ref.signal).max()
+    )
 
 
 def test_batch_forward_mode_derivatives_equal_vmap():
