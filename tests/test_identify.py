@@ -27,6 +27,18 @@ FS, RPM = 12_000.0, 1750.0
 G = bj.bearing("6205")
 SPEC = FeatureSpec(fault="outer")
 TRUE_WIDTH, TRUE_DEPTH = 0.42e-3, 2.2e-6
+# The JSON of `bearing-jax identify`, exactly as issue 4 specifies it.
+IDENTIFY_KEYS = (
+    "width_mm",
+    "depth_um",
+    "width_std_mm",
+    "depth_std_um",
+    "rpm",
+    "loss",
+    "converged",
+    "iterations",
+    "seconds",
+)
 
 
 @pytest.fixture(scope="module")
@@ -146,18 +158,7 @@ def test_identify_recovers_width_and_depth_from_the_default_start(recording):
     assert abs(result.depth / TRUE_DEPTH - 1) < 0.10
     assert result.history[-1] <= result.history[0]
     assert 0 < result.width_std < 0.1 * result.width
-    d = result.as_dict()
-    assert set(d) == {
-        "width_mm",
-        "depth_um",
-        "width_std_mm",
-        "depth_std_um",
-        "rpm",
-        "loss",
-        "converged",
-        "iterations",
-        "seconds",
-    }
+    assert set(result.as_dict()) == set(IDENTIFY_KEYS)
 
 
 def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypatch):
@@ -232,23 +233,9 @@ def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
     assert main(argv) == 0
     captured = capsys.readouterr()
     out = json.loads(captured.out)  # stdout is exactly one JSON value
-    assert set(out) == set(identify_keys())
+    assert set(out) == set(IDENTIFY_KEYS)
     assert out["converged"] is True
     assert abs(out["width_mm"] / (TRUE_WIDTH * 1e3) - 1) < 0.05
     assert abs(out["depth_um"] / (TRUE_DEPTH * 1e6) - 1) < 0.10
     assert "iteration" in captured.err and "warning" not in captured.err
     assert png.stat().st_size > 10_000
-
-
-def identify_keys():
-    return (
-        "width_mm",
-        "depth_um",
-        "width_std_mm",
-        "depth_std_um",
-        "rpm",
-        "loss",
-        "converged",
-        "iterations",
-        "seconds",
-    )
