@@ -35,14 +35,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
+from _study import finite_or_none, machine  # sibling module (identify/ is not a package)
 
 import bearing_jax as bj
 from bearing_jax.data import CWRU_CATALOG, load_recording
@@ -67,38 +65,6 @@ PRINCIPLED = "ball+res"
 GROUPS = ("bands", "raw_lines", "envelope_lines")
 ORDER_MARGIN = 0.02
 RESONATOR_HZ = 3500.0
-
-
-def machine() -> dict:
-    """What the timings were measured on."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    device = jax.devices()[0]
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "load_average": [round(x, 2) for x in os.getloadavg()],
-        "device": device.platform
-        if device.device_kind == device.platform
-        else f"{device.platform}:{device.device_kind}",
-        "jax": jax.__version__,
-        "python": sys.version.split()[0],
-    }
-
-
-def finite_or_none(obj):
-    """`obj` with every non-finite float replaced by None, so the JSON is strict."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [finite_or_none(v) for v in obj]
-    return obj
 
 
 def interval_row(record: int, rec) -> dict:

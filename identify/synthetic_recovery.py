@@ -25,8 +25,6 @@ import argparse
 import itertools
 import json
 import math
-import os
-import platform
 import statistics
 import sys
 import time
@@ -34,6 +32,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
+from _study import finite_or_none, machine  # sibling module (identify/ is not a package)
 
 import bearing_jax as bj
 from bearing_jax.identify import IdentifyOptions, identify
@@ -46,27 +45,6 @@ SNRS_DB = (None, 20.0, 10.0, 3.0)  # None: noise-free
 TARGET_WIDTH_PCT = 5.0
 TARGET_DEPTH_PCT = 10.0
 TARGET_SECONDS = 60.0
-
-
-def machine() -> dict:
-    """What the timings were measured on."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    device = jax.devices()[0]
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "load_average": [round(x, 2) for x in os.getloadavg()],
-        "device": device.platform
-        if device.device_kind == device.platform
-        else f"{device.platform}:{device.device_kind}",
-        "jax": jax.__version__,
-        "python": sys.version.split()[0],
-    }
 
 
 def draw_cases(n: int, seed: int, rates=RATES_HZ, snrs=SNRS_DB) -> list[dict]:
@@ -140,17 +118,6 @@ def run_case(case: dict, fault: str, duration: float, options: IdentifyOptions, 
         and out["seconds"] <= TARGET_SECONDS
     )
     return out
-
-
-def finite_or_none(obj):
-    """`obj` with every non-finite float replaced by None, so the JSON is strict."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [finite_or_none(v) for v in obj]
-    return obj
 
 
 def summarise(results: list[dict]) -> dict:
