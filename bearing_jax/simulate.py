@@ -162,8 +162,7 @@ def simulate(
         step_rpm,
         dtype,
     )
-    every = max(1, n_internal // 100) if progress is not None else 1
-    single_kernel = single_kernel_default() if single_kernel is None else bool(single_kernel)
+    report, every, single_kernel = _loop_settings(progress, n_internal, single_kernel)
     with _progress_sink(progress):
         return _simulate(
             model,
@@ -179,7 +178,7 @@ def simulate(
             atol,
             throw,
             checkpoint,
-            _report_progress if progress is not None else None,
+            report,
             every,
             single_kernel,
         )
@@ -242,8 +241,7 @@ def simulate_batch(
             "simulate_batch: the defect's fields and rpm must be scalars or 1-D arrays of one "
             f"length B (at least one of them), got shapes {sorted(shapes)}"
         )
-    every = max(1, n_internal // 100) if progress is not None else 1
-    single_kernel = single_kernel_default() if single_kernel is None else bool(single_kernel)
+    report, every, single_kernel = _loop_settings(progress, n_internal, single_kernel)
     with _progress_sink(progress):
         return _simulate_batch(
             model,
@@ -256,7 +254,7 @@ def simulate_batch(
             float(fs),
             throw,
             checkpoint,
-            _report_progress if progress is not None else None,
+            report,
             every,
             single_kernel,
         )
@@ -311,6 +309,14 @@ def _prepare(
     dtype = jnp.result_type(float) if dtype is None else dtype
     model = jax.tree.map(lambda x: jnp.asarray(x, dtype) if _is_float(x) else x, model)
     return model, jnp.asarray(dt, dtype), n_sub, n_internal, n_out, first
+
+
+def _loop_settings(progress, n_internal: int, single_kernel: bool | None):
+    """The compiled loop's progress callback (or None), its reporting interval (internal
+    samples: about 100 reports a run) and the resolved single-kernel flag."""
+    every = max(1, n_internal // 100) if progress is not None else 1
+    single_kernel = single_kernel_default() if single_kernel is None else bool(single_kernel)
+    return (_report_progress if progress is not None else None), every, single_kernel
 
 
 @contextlib.contextmanager
