@@ -322,12 +322,19 @@ class BearingModel(eqx.Module):
         self, t: ArrayLike, y: Array, kinematics: tuple[Array, Array, Array, Array]
     ) -> Array:
         """dy/dt at state `y`, given the `ball_kinematics` of its angles."""
-        n = self.n_dof
         rates = self.angle_rates(t)
         rates = jnp.broadcast_to(
             rates.reshape(rates.shape + (1,) * (y.ndim - rates.ndim)), (3,) + y.shape[1:]
         )
-        return jnp.concatenate([y[n : 2 * n], self._accelerations(y, kinematics), rates])
+        return jnp.concatenate([self.translational_derivative(y, kinematics), rates])
+
+    def translational_derivative(
+        self, y: Array, kinematics: tuple[Array, Array, Array, Array]
+    ) -> Array:
+        """d/dt of the positions and velocities (the first 2 n_dof entries of `derivative`)
+        at state `y`, of which only those entries are read, given its `ball_kinematics`."""
+        n = self.n_dof
+        return jnp.concatenate([y[n : 2 * n], self._accelerations(y, kinematics)])
 
     def angle_rates(self, t: ArrayLike) -> Array:
         """d/dt of (cage, shaft, spin) angles (rad/s)."""

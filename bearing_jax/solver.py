@@ -218,33 +218,41 @@ def _integrate_rk4(
     n = model.n_dof
     dt = jnp.asarray(dt, dtype=y0.dtype)
     t0 = jnp.asarray(t0, dtype=y0.dtype)
-    positions = jnp.concatenate([y0[:n], jnp.zeros_like(y0[n:])])
+    # Positions and velocities are integrated as deviations from (y0's positions, zero
+    # velocity); the angles travel as their own carry. Kept apart, an angle's derivative
+    # with respect to anything but the speed is a symbolic zero in forward and reverse mode,
+    # so differentiating by the defect's width or depth does not carry the trigonometry's
+    # tangents through every step (measured, 1 s simulated: jax.jacfwd by width and depth
+    # 3.45x -> 2.57x the forward run's time, jax.grad 4.47x -> 4.14x).
+    origin = jnp.concatenate([y0[:n], jnp.zeros_like(y0[n : 2 * n])])
     if single_kernel is None:
         single_kernel = single_kernel_default()
     single_kernel = single_kernel and set_xla_metadata is not None
 
-    def advance(z, origin, start, t0, dt, model):
-        """`n_substeps` RK4 steps of the deviation `z` from `origin`, from step `start`."""
+    def advance(z, angles, origin, start, t0, dt, model):
+        """`n_substeps` RK4 steps of the deviation `z` (positions, velocities) from `origin`,
+        from step `start` at `angles`: the new deviation and the angles' increments."""
         if model.params.slip is None:
-            return _rk4_constant_rates(model, z, origin, dt, n_substeps, unroll)
+            return _rk4_constant_rates(model, z, angles, origin, dt, n_substeps, unroll)
+        full = jnp.concatenate([z, jnp.zeros_like(angles)])
+        full_origin = jnp.concatenate([origin, angles])
 
-        def substep(z, j):
-            t = t0 + (start + j).astype(z.dtype) * dt
-            return _rk4(_shifted_field, t, z, dt, (origin, model)), None
+        def substep(full, j):
+            t = t0 + (start + j).astype(full.dtype) * dt
+            return _rk4(_shifted_field, t, full, dt, (full_origin, model)), None
 
-        z, _ = jax.lax.scan(substep, z, jnp.arange(n_substeps), unroll=unroll)
-        return z
+        full, _ = jax.lax.scan(substep, full, jnp.arange(n_substeps), unroll=unroll)
+        return full[: 2 * n], full[2 * n :]
+
+    # Checkpointed inside the single-kernel call, so that reverse mode recomputes the
+    # sub-steps in the same kernel as it transposes them.
+    steps = jax.checkpoint(advance) if checkpoint else advance
 
     def sample(carry, k):
         z, angles = carry
-        origin = positions.at[2 * n :].set(angles)
-        args = (z, origin, k * n_substeps, t0, dt, model)
-        z = _single_kernel_call(advance, *args) if single_kernel else advance(*args)
-        angles = jnp.mod(angles + z[2 * n :], TWO_PI)
-        return z.at[2 * n :].set(0.0), angles
-
-    if checkpoint:
-        sample = jax.checkpoint(sample)
+        args = (z, angles, origin, k * n_substeps, t0, dt, model)
+        z, turned = _single_kernel_call(steps, *args) if single_kernel else steps(*args)
+        return z, jnp.mod(angles + turned, TWO_PI)
 
     def outer(carry, k):
         carry = sample(carry, k)
@@ -255,58 +263,61 @@ def _integrate_rk4(
                 lambda: None,
             )
         z, angles = carry
-        return carry, (z + positions).at[2 * n :].set(angles)
+        return carry, jnp.concatenate([z + origin, angles])
 
-    z0 = (y0 - positions).at[2 * n :].set(0.0)
+    z0 = y0[: 2 * n] - origin
     _, ys = jax.lax.scan(outer, (z0, jnp.mod(y0[2 * n :], TWO_PI)), jnp.arange(n_samples))
     return ys
 
 
-def _rk4_constant_rates(model, z, origin, dt, n_steps, unroll):
-    """`n_steps` RK4 steps of `vector_field` in deviations `z` from `origin`, for angles
-    that turn at constant rates (no slip).
+def _rk4_constant_rates(model, z, angles, origin, dt, n_steps, unroll):
+    """`n_steps` RK4 steps of `vector_field`, for angles that turn at constant rates (no
+    slip): the deviation `z` of positions and velocities from `origin` and the increment
+    of `angles` after them.
 
-    The same arithmetic as `_rk4`, but the ball kinematics (trigonometry and defect windows,
-    which depend on the angles alone) are evaluated twice per step instead of four times:
-    stages 2 and 3 sit at the same angles (bit for bit, as their angle rates are the same
-    constants), and stage 4's angles are the next step's start (up to the rounding of the
-    angle update, ~1e-16 rad).
+    The same arithmetic as `_rk4` on the whole state (bit for bit), but the ball
+    kinematics (trigonometry and defect windows, which depend on the angles alone) are
+    evaluated twice per step instead of four times: stages 2 and 3 sit at the same angles
+    (their angle rates are the same constants), and stage 4's angles are the next step's
+    start (up to the rounding of the angle update, ~1e-16 rad).
     """
-    n = model.n_dof
     half, sixth = 0.5 * dt, dt / 6.0
 
-    def kinematics(z):
-        return model.angle_kinematics(z[2 * n :] + origin[2 * n :])
+    def kinematics(turned):
+        return model.angle_kinematics(turned + angles)
 
     def field(z, kin):
-        return model.derivative(0.0, z + origin, model.expand_kinematics(kin))
+        return model.translational_derivative(z + origin, model.expand_kinematics(kin))
 
     rates = model.angle_rates(0.0)  # (3,), or (3, B) with a speed per configuration
     rates = rates.reshape(rates.shape + (1,) * (z.ndim - rates.ndim))
-
-    def midpoint_kinematics(z):
-        # Stage 2's angles: z's plus half a step at the constant rates, as z + half * k1
-        # computes them (k1's angle rows are these rates), so the same bits.
-        return model.angle_kinematics(z[2 * n :] + half * rates + origin[2 * n :])
+    rates = jnp.broadcast_to(rates, angles.shape)
+    # The angle rows of _rk4's stages, whose k's are these rates: the same expressions.
+    stage_turn, step_turn = half * rates, sixth * (rates + 2.0 * rates + 2.0 * rates + rates)
 
     def step(carry, _):
         # The kinematics of both stage pairs come in the carry, computed once each by the
         # step before: XLA:CPU then keeps them in memory instead of recomputing them (the
         # trigonometry and defect windows) inside each stage that reads them.
-        z, kin1, kin2 = carry
+        z, turned, kin1, kin2 = carry
         k1 = field(z, kin1)
-        z2 = z + half * k1
-        k2 = field(z2, kin2)
+        k2 = field(z + half * k1, kin2)
         k3 = field(z + half * k2, kin2)
         z4 = z + dt * k3
-        kin4 = kinematics(z4)
+        kin4 = kinematics(turned + dt * rates)
         k4 = field(z4, kin4)
         z = z + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        return (z, kin4, midpoint_kinematics(z)), None
+        turned = turned + step_turn
+        return (z, turned, kin4, kinematics(turned + stage_turn)), None
 
-    init = (z, kinematics(z), midpoint_kinematics(z))
-    (z, _, _), _ = jax.lax.scan(step, init, None, length=n_steps, unroll=unroll)
-    return z
+    # Zeros computed from `angles` rather than jnp.zeros_like: the angle-only part of this
+    # loop then depends on a sample-varying input, so reverse mode's partial evaluation does
+    # not hoist it out of the outer loop as a small loop of its own, which XLA:CPU (jaxlib
+    # 0.10) would nest inside the single-kernel call and fail to compile.
+    turned = 0.0 * angles
+    init = (z, turned, kinematics(turned), kinematics(turned + stage_turn))
+    (z, turned, _, _), _ = jax.lax.scan(step, init, None, length=n_steps, unroll=unroll)
+    return z, turned
 
 
 def _shifted_field(t, z, args):

@@ -6,6 +6,7 @@ and speeds do not compile again is tested in test_grad.py."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -59,8 +60,26 @@ def test_single_kernel_loop_is_compiled_and_changes_nothing():
         )
         return jnp.mean(ys[:, 7] ** 2)
 
-    for fn in (energy, jax.grad(energy)):
+    def sweeps(compiled_text):
+        # The sub-step loops (while ops of the solver's `advance`), each with whether it
+        # sits in a computation called as one kernel: a loop outside one runs each of its
+        # fusions as a kernel of its own, several times slower. (XLA:CPU also makes single
+        # kernels of small loops of its own, e.g. initial_state's Newton iteration.)
+        kernel_call = r'to_apply=(%[\w.\-]+)[^\n]*xla_cpu_small_call="true"'
+        tagged = set(re.findall(kernel_call, compiled_text))
+        loops = []
+        for computation in re.split(r"\n(?=%|ENTRY)", compiled_text):
+            name = computation.split(" ", 1)[0]
+            for line in computation.splitlines():
+                if " while(" in line and "jit(advance)" in line:
+                    loops.append((name in tagged, line.split("metadata=")[-1][:160]))
+        return loops
+
+    # One loop in a kernel for the forward sweep; reverse mode adds the backward sweep (the
+    # sub-steps recomputed and transposed), which must be one kernel too.
+    for fn, n_sweeps in ((energy, 1), (jax.grad(energy), 2)):
         fn = jax.jit(fn, static_argnums=1)
-        assert 'xla_cpu_small_call="true"' in fn.lower(3e-6, True).compile().as_text()
+        loops = sweeps(fn.lower(3e-6, True).compile().as_text())
+        assert len(loops) >= n_sweeps and all(in_kernel for in_kernel, _ in loops), loops
         on, off = float(fn(3e-6, True)), float(fn(3e-6, False))
         assert abs(on - off) <= 1e-12 * abs(off)
