@@ -1,6 +1,7 @@
 """Defect-size identification: features, loss, parameterisation, fit, CLI."""
 
 import json
+import math
 
 import jax
 import jax.numpy as jnp
@@ -91,6 +92,23 @@ def test_recording_read_through_the_model_window_matches_at_the_truth(recording,
     )
     deeper = residuals(averaged, features(sim.signal, FS, RPM, G, SPEC), LossWeights())
     assert float(deeper.loss) > 100 * at_truth
+
+
+def test_warnings_flag_a_loose_depth_and_an_estimate_on_the_edge():
+    def result(depth_std, at_bound=(False, False)):
+        return fit_module.Identification(
+            width=3e-4, depth=2e-6, width_std=1e-6, depth_std=depth_std, rpm=1750.0,
+            loss=1.0, history=np.ones(2), converged=True, iterations=3, seconds=1.0,
+            gain=1.0, noise=0.0, recorded=None, simulated=None, at_bound=at_bound,
+        )  # fmt: skip
+
+    assert result(0.2e-6).warnings() == []
+    (loose,) = result(0.8e-6).warnings()
+    assert "+-40 %" in loose and "longer recording" in loose
+    (edge,) = result(0.8e-6, (False, True)).warnings()
+    assert "edge" in edge
+    (undetermined,) = result(math.inf).warnings()
+    assert "not determined" in undetermined
 
 
 def test_laplace_std_reports_an_undetermined_parameter_as_inf():

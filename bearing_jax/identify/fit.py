@@ -59,6 +59,8 @@ MIN_FAULT_PERIODS = 20
 # The model-free interval width's systematic error, as measured: +5 to +17 % on the paper's
 # flat model at 48 kHz, +4 to +10 % on the CWRU records it resolves (interval.py).
 INTERVAL_RELATIVE_ERROR = 0.1
+# Relative Laplace std of d_r above which `Identification.warnings` calls it loose.
+LOOSE_DEPTH = 0.2
 
 
 class IdentifyOptions(eqx.Module):
@@ -165,6 +167,14 @@ class Identification(eqx.Module):
                     f"the {name} is not determined by this recording (the loss does not curve"
                     " along it: infinite Laplace std)"
                 )
+        loose = math.isfinite(self.depth_std) and not self.at_bound[1]
+        if loose and self.depth_std > LOOSE_DEPTH * self.depth:
+            out.append(
+                f"d_r is determined to +-{100 * self.depth_std / self.depth:.0f} % only: it rests"
+                " on the weakest raw-spectrum lines, which sensor noise buries; a longer"
+                " recording sharpens it (measured on synthetic 10 and 3 dB recordings: 16 s"
+                " instead of 4 s cut the median d_r error from 51 % to 9 %)"
+            )
         return out
 
     def as_dict(self) -> dict:
