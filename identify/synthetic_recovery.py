@@ -106,6 +106,7 @@ def run_case(case: dict, fault: str, duration: float, options: IdentifyOptions, 
         "depth_std": fit.depth_std,
         "width_err_pct": 100.0 * (fit.width / case["width"] - 1.0),
         "depth_err_pct": 100.0 * (fit.depth / case["depth"] - 1.0),
+        "window_s": options.window_seconds(fault, case["rpm"]),
         "converged": fit.converged,
         "iterations": fit.iterations,
         "loss": fit.loss,
@@ -151,6 +152,12 @@ def _snr(s) -> str:
     return "none" if s is None else f"{s:g}"
 
 
+def _window(sim_duration) -> str:
+    if sim_duration is None:
+        return "the default window (0.2 s outer; inner: the whole shaft turns closest to 0.5 s)"
+    return f"{sim_duration:g} s"
+
+
 def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> str:
     lines = [
         f"# Synthetic recovery ({settings['fault']} race)",
@@ -160,7 +167,7 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
         f"Settings: {settings['cases']} cases drawn with seed {settings['seed']}, recordings "
         f"of {settings['duration']:g} s, profile {settings['profile']}, "
         f"{settings['n_starts']} starts, "
-        f"at most {settings['max_iterations']} iterations, {settings['sim_duration']:g} s "
+        f"at most {settings['max_iterations']} iterations, {_window(settings['sim_duration'])} "
         "simulated per evaluation; default start "
         f"{settings['start'][0] * 1e3:g} mm, {settings['start'][1] * 1e6:g} um.",
         "Errors are signed (estimate / truth - 1); `s` is the wall time of `identify`, "
@@ -220,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=None,
         help="seconds the fit simulates per evaluation (IdentifyOptions.sim_duration;"
-        " default 0.2 s outer, 0.5 s inner)",
+        " default 0.2 s outer, the whole shaft turns closest to 0.5 s inner)",
     )
     p.add_argument(
         "--warm",
@@ -279,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         "n_starts": options.n_starts,
         "max_iterations": options.max_iterations,
         "start": list(options.start),
-        "sim_duration": options.window_seconds(args.fault),
+        "sim_duration": options.sim_duration,
         "cold": not args.warm,
         "quick": quick,
     }

@@ -257,3 +257,22 @@ def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
     assert abs(out["depth_um"] / (TRUE_DEPTH * 1e6) - 1) < 0.10
     assert "iteration" in captured.err and "warning" not in captured.err
     assert png.stat().st_size > 10_000
+
+
+def test_inner_race_window_of_whole_shaft_turns_matches_at_the_truth():
+    # The inner race's impacts are modulated once per shaft turn, so a window's features
+    # depend on the shaft phase it starts at unless it spans whole turns. A noise-free 48 kHz
+    # recording (synthetic case 11), read in 0.5 s windows (14.24 turns), does not match the
+    # model at the truth (measured loss 1.66); in the default window of 14 turns it does
+    # (0.008). Not every truth gains as much (1708.8 rpm, 0.385 mm, 5.36 um: 0.19).
+    fs, rpm, width, depth = 48_000.0, 1708.83, 0.3847e-3, 5.356e-6
+    x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
+    at_truth = dict(start=(width, depth), n_starts=1, max_iterations=0)
+    turns = IdentifyOptions().window_seconds("inner", rpm) * rpm / 60.0
+    assert turns == pytest.approx(14.0, rel=1e-12)
+    whole = identify(x, fs, rpm, fault="inner", options=IdentifyOptions(**at_truth))
+    fractional = identify(
+        x, fs, rpm, fault="inner", options=IdentifyOptions(sim_duration=0.5, **at_truth)
+    )
+    assert whole.loss < 0.05
+    assert fractional.loss > 10 * whole.loss

@@ -61,6 +61,9 @@ MIN_FAULT_PERIODS = 20
 INTERVAL_RELATIVE_ERROR = 0.1
 # Relative Laplace std of d_r above which `Identification.warnings` calls it loose.
 LOOSE_DEPTH = 0.2
+# Default feature windows (s); the inner race's is rounded to whole shaft turns.
+OUTER_WINDOW_S = 0.2
+INNER_WINDOW_S = 0.5
 
 
 class IdentifyOptions(eqx.Module):
@@ -72,9 +75,17 @@ class IdentifyOptions(eqx.Module):
         max_iterations: iteration budget.
         sim_duration: simulated seconds per loss evaluation (after `settle`), which is also
             the window the recording's features are averaged over; None: 0.2 s for an outer-
-            race fault (periodic at BPFO) and 0.5 s for an inner-race one (whose impacts move
-            through the load zone once per shaft turn, so a short window depends on where it
-            starts: measured, the loss at the truth is ~0.4 with 0.2 s and ~0.02 with 0.5 s).
+            race fault (periodic at BPFO) and, for an inner-race one, the whole number of
+            shaft turns at the nominal speed closest to 0.5 s. The inner race's impacts move
+            through the load zone once per shaft turn, so a window's features depend on the
+            shaft phase it starts at unless it spans whole turns (the Hann window's squared
+            weights then have no component at the turn's harmonics). Measured, the loss at
+            the truth of noise-free 4 s recordings (raw lines coherent): 0.2 s ~0.4, 0.5 s
+            ~0.02 at 12 kHz; at 48 kHz, 1708.8 rpm 1.68 with 0.5 s (14.24 turns) and 0.008
+            with 14 turns, 1760.4 rpm 7.2 with 0.5 s and 4.2 with 15 turns; at 12 kHz no gain
+            (0.018 / 0.051 with 0.5 s, 0.021 / 0.094 with 14 turns). On the 16 inner-race
+            synthetic cases the median |d_r error| fell from 8.9 % to 3.6 %
+            (`identify/README.md`).
         settle: seconds simulated and dropped before each evaluation.
         step_deg: solver step (degrees of shaft rotation).
         profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
@@ -110,11 +121,15 @@ class IdentifyOptions(eqx.Module):
     rtol: float = 1e-4
     step_tol: float = 1e-3
 
-    def window_seconds(self, fault: str) -> float:
-        """Seconds simulated per evaluation (and the recording's feature window)."""
+    def window_seconds(self, fault: str, rpm: float) -> float:
+        """Seconds simulated per evaluation (and the recording's feature window) for a
+        recording at nominal speed `rpm` (rev/min)."""
         if self.sim_duration is not None:
             return float(self.sim_duration)
-        return 0.2 if fault == "outer" else 0.5
+        if fault == "outer":
+            return OUTER_WINDOW_S
+        turn = 60.0 / rpm
+        return max(round(INNER_WINDOW_S / turn), 1) * turn
 
 
 class Identification(eqx.Module):
@@ -337,7 +352,7 @@ def identify(
     fs, rpm = float(fs), float(rpm)
     _check_recording(x, fs, rpm, geometry, fault)
     spec = FeatureSpec.for_recording(fault, fs, rpm, geometry) if spec is None else spec
-    n_window = min(int(round(options.window_seconds(fault) * fs)), x.size)
+    n_window = min(int(round(options.window_seconds(fault, rpm) * fs)), x.size)
     problem = _Problem(
         fault=fault,
         fs=fs,
