@@ -94,11 +94,11 @@ def test_recording_read_through_the_model_window_matches_at_the_truth(recording,
     assert float(deeper.loss) > 100 * at_truth
 
 
-def test_warnings_flag_a_loose_depth_and_an_estimate_on_the_edge():
-    def result(depth_std, at_bound=(False, False)):
+def test_warnings_flag_a_misfit_a_loose_depth_and_an_estimate_on_the_edge():
+    def result(depth_std, at_bound=(False, False), loss=1.0):
         return fit_module.Identification(
             width=3e-4, depth=2e-6, width_std=1e-6, depth_std=depth_std, rpm=1750.0,
-            loss=1.0, history=np.ones(2), converged=True, iterations=3, seconds=1.0,
+            loss=loss, history=np.ones(2), converged=True, iterations=3, seconds=1.0,
             gain=1.0, noise=0.0, recorded=None, simulated=None, at_bound=at_bound,
         )  # fmt: skip
 
@@ -109,6 +109,10 @@ def test_warnings_flag_a_loose_depth_and_an_estimate_on_the_edge():
     assert "edge" in edge
     (undetermined,) = result(math.inf).warnings()
     assert "not determined" in undetermined
+    # A misfit (a real rig's loss) is said first, and no longer blamed on the noise.
+    warnings = result(0.8e-6, loss=1700.0).warnings()
+    assert "does not reproduce" in warnings[0]
+    assert not any("longer recording" in w for w in warnings)
 
 
 def test_laplace_std_reports_an_undetermined_parameter_as_inf():

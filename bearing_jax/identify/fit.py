@@ -61,6 +61,10 @@ MIN_FAULT_PERIODS = 20
 INTERVAL_RELATIVE_ERROR = 0.1
 # Relative Laplace std of d_r above which `Identification.warnings` calls it loose.
 LOOSE_DEPTH = 0.2
+# Loss above which `Identification.warnings` calls the fit a misfit: each feature group
+# contributes ~1 when the model reproduces a recording to its errors (synthetic fits end
+# at 1e-5 to 1.8, the CWRU records at 900-2600).
+MISFIT_LOSS = 10.0
 # Default feature windows (s); the inner race's is rounded to whole shaft turns.
 OUTER_WINDOW_S = 0.2
 INNER_WINDOW_S = 0.5
@@ -182,6 +186,14 @@ class Identification(eqx.Module):
                     f"the {name} is not determined by this recording (the loss does not curve"
                     " along it: infinite Laplace std)"
                 )
+        if self.loss > MISFIT_LOSS:
+            out.append(
+                f"the simulation does not reproduce this recording's features (loss"
+                f" {self.loss:.3g}; fits of the model's own recordings end near 1 or below):"
+                " the estimates and their std describe the best misfit, not the defect (on real"
+                " rigs the transfer path and slip shape the spectra: physics.md)"
+            )
+            return out
         loose = math.isfinite(self.depth_std) and not self.at_bound[1]
         if loose and self.depth_std > LOOSE_DEPTH * self.depth:
             out.append(
