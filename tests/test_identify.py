@@ -1,5 +1,6 @@
 """Defect-size identification: features, loss, parameterisation, fit, CLI."""
 
+import importlib
 import json
 import math
 
@@ -266,9 +267,9 @@ def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
 def test_inner_race_window_of_whole_shaft_turns_matches_at_the_truth():
     # The inner race's impacts are modulated once per shaft turn, so a window's features
     # depend on the shaft phase it starts at unless it spans whole turns. A noise-free 48 kHz
-    # recording (synthetic case 11), read in 0.5 s windows (14.24 turns), does not match the
-    # model at the truth (measured loss 1.66); in the default window of 14 turns it does
-    # (0.008). Not every truth gains as much (1708.8 rpm, 0.385 mm, 5.36 um: 0.19).
+    # recording (synthetic case 11) read in 0.5 s windows (14.24 turns) matches the model at
+    # the truth less well (measured loss 0.013) than in the default window of 14 turns
+    # (0.0034). (Before clear raw lines kept the windows' average, 1.66 against 0.008.)
     fs, rpm, width, depth = 48_000.0, 1708.83, 0.3847e-3, 5.356e-6
     x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
     at_truth = dict(start=(width, depth), n_starts=1, max_iterations=0)
@@ -279,4 +280,30 @@ def test_inner_race_window_of_whole_shaft_turns_matches_at_the_truth():
         x, fs, rpm, fault="inner", options=IdentifyOptions(sim_duration=0.5, **at_truth)
     )
     assert whole.loss < 0.05
-    assert fractional.loss > 10 * whole.loss
+    assert fractional.loss > 2 * whole.loss
+
+
+def test_inner_race_raw_lines_read_as_the_model_window_reads_them(monkeypatch):
+    # An inner-race fault's lines sit at a fr + b fc; some lie closer together than the 0.5 s
+    # model window resolves, so the whole recording resolves what the window blends. Read from
+    # the whole recording, the raw lines of this noise-free 48 kHz recording (synthetic case
+    # 5) sit 5-16 % below the model window's at many harmonics (loss at the truth 4.2); lines
+    # the windows measure clearly therefore keep the windows' average (loss 0.01).
+    fs, rpm, width, depth = 48_000.0, 1760.4087, 0.27204e-3, 3.83997e-6
+    x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
+    options = IdentifyOptions(start=(width, depth), n_starts=1, max_iterations=0)
+    fit = identify(x, fs, rpm, fault="inner", options=options)
+    assert fit.loss < 0.05
+
+    def mismatch(raw_lines):
+        ratio = np.asarray(raw_lines) / (fit.gain * np.asarray(fit.simulated.raw_lines))
+        return float(np.sqrt(np.mean((ratio[:24] - 1.0) ** 2)))
+
+    assert mismatch(fit.recorded.raw_lines) < 0.02
+    # Every line from the whole recording, as before: the mismatch the rule removes.
+    features_module = importlib.import_module("bearing_jax.identify.features")
+    monkeypatch.setattr(features_module, "CLEAR_LINE_ERROR", 0.0)
+    n_window = int(round(options.window_seconds("inner", rpm) * fs))
+    spec = FeatureSpec.for_recording("inner", fs, rpm, bj.bearing("6205"))
+    whole = recording_features(jnp.asarray(x), fs, rpm, bj.bearing("6205"), spec, n_window)
+    assert mismatch(whole.raw_lines) > 0.04

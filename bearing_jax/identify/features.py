@@ -50,6 +50,9 @@ FITTED_FAULTS = ("outer", "inner")
 MIN_INTERVAL_FS = 24_000.0
 MAX_INTERVAL_S = 1.5e-3
 MAX_RAW_LINES = 96
+# Relative standard error below which `recording_features` keeps a raw line's average over
+# the windows instead of reading it from the whole recording.
+CLEAR_LINE_ERROR = 0.1
 
 
 class FeatureSpec(eqx.Module):
@@ -250,12 +253,17 @@ def recording_features(
     the number of independent (non-overlapping) windows: so a recording that varies from
     window to window (slip, speed drift) weights its features by how repeatable they are.
 
-    With `coherent_raw_lines` (the default) the raw-spectrum lines are instead read from the
+    With `coherent_raw_lines` (the default), a raw-spectrum line that the windows do not
+    measure to within `CLEAR_LINE_ERROR` (relative standard error) is instead read from the
     whole recording: a steady line's amplitude does not depend on the window's length
     (measured: the BPFO line of a 4 s recording and of a 0.2 s simulation agree to 0.2 %),
     while the noise per bin falls with it, so the weak low harmonics that carry d_r stand
-    sqrt(n / segment) times higher above sensor noise than in the averaged windows. A
-    recording whose speed wanders smears those lines: pass False to average them too.
+    sqrt(n / segment) times higher above sensor noise than in the averaged windows. Lines the
+    windows measure clearly keep the windows' average, because the whole recording resolves
+    what a window blends: an inner-race fault's lines sit at a fr + b fc, some closer than a
+    0.5 s window resolves, and read from the whole recording they came out 5-16 % below the
+    model window's (measured, 48 kHz). A recording whose speed wanders smears the lines: pass
+    False to average them all.
     """
     x = jnp.asarray(x)
     n = x.shape[-1]
@@ -270,11 +278,12 @@ def recording_features(
         return jnp.mean(values, axis=0), jnp.sqrt(jnp.maximum(own, scatter) / independent)
 
     bands, bands_sigma = mean_and_error(per_window.bands, per_window.bands_sigma)
+    raw, raw_sigma = mean_and_error(per_window.raw_lines, per_window.raw_lines_sigma)
     if coherent_raw_lines:
         whole = features(x, fs, rpm, geometry, spec)
-        raw, raw_sigma = whole.raw_lines, whole.raw_lines_sigma
-    else:
-        raw, raw_sigma = mean_and_error(per_window.raw_lines, per_window.raw_lines_sigma)
+        clear = raw > raw_sigma / CLEAR_LINE_ERROR
+        raw = jnp.where(clear, raw, whole.raw_lines)
+        raw_sigma = jnp.where(clear, raw_sigma, whole.raw_lines_sigma)
     env, env_sigma = mean_and_error(per_window.envelope_lines, per_window.envelope_lines_sigma)
     intervals = per_window.impact_interval_s
     resolved = jnp.isfinite(intervals)

@@ -89,14 +89,18 @@ class IdentifyOptions(eqx.Module):
             with 14 turns, 1760.4 rpm 7.2 with 0.5 s and 4.2 with 15 turns; at 12 kHz no gain
             (0.018 / 0.051 with 0.5 s, 0.021 / 0.094 with 14 turns). On the 16 inner-race
             synthetic cases the median |d_r error| fell from 8.9 % to 3.6 %
-            (`identify/README.md`).
+            (`identify/README.md`). Most of the 48 kHz mismatch was the raw lines' whole-
+            recording read, since limited to lines the windows do not measure clearly
+            (`recording_features`): with that, 1708.8 rpm reads 0.013 with 0.5 s and 0.0034
+            with 14 turns.
         settle: seconds simulated and dropped before each evaluation.
         step_deg: solver step (degrees of shaft rotation).
         profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
             the drop a ball can reach, physics.md's effective drop).
-        coherent_raw_lines: read the recording's raw-spectrum lines from its whole length
-            (True: far above sensor noise) or average them over the windows like the other
-            features (False: for a recording whose speed wanders); see `recording_features`.
+        coherent_raw_lines: read the raw-spectrum lines that the windows do not measure to
+            10 % from the recording's whole length (True: far above sensor noise), or average
+            every line over the windows like the other features (False: for a recording whose
+            speed wanders); see `recording_features`.
         interval_prior: where the recording resolves an entry-exit interval
             (`interval.entry_exit_interval`), add the model-free width it implies to the loss
             as one residual, (width - w_interval) / sigma with sigma = 10 % of it and the
