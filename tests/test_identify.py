@@ -307,3 +307,27 @@ def test_inner_race_raw_lines_read_as_the_model_window_reads_them(monkeypatch):
     spec = FeatureSpec.for_recording("inner", fs, rpm, bj.bearing("6205"))
     whole = recording_features(jnp.asarray(x), fs, rpm, bj.bearing("6205"), spec, n_window)
     assert mismatch(whole.raw_lines) > 0.04
+
+
+def test_which_raw_lines_count_as_clear_does_not_depend_on_the_recording_length():
+    # A raw line keeps the windows' average where one window measures it to
+    # CLEAR_LINE_ERROR. Judged by the standard error of the windows' mean instead, which
+    # shrinks with the length, 16 s of this recording handed 36 of its 48 lines to the
+    # per-window read against 23 from its first 4 s (measured), so a longer recording was
+    # read differently (and its weak lines with the per-window floor correction's bias).
+    fs, rpm = 12_000.0, 1750.0
+    x = bj.simulate(bj.OuterRaceDefect(0.3e-3, 2.0e-6), rpm=rpm, duration=16.0, fs=fs).signal
+    x = np.asarray(bj.add_sensor_noise(x, snr_db=10.0, seed=3))
+    spec = FeatureSpec.for_recording("outer", fs, rpm, G)
+    n_window = int(round(IdentifyOptions().window_seconds("outer", rpm) * fs))
+
+    def clear_lines(seconds):
+        part = jnp.asarray(x[: int(seconds * fs)])
+        rule = recording_features(part, fs, rpm, G, spec, n_window)
+        windows = recording_features(part, fs, rpm, G, spec, n_window, coherent_raw_lines=False)
+        return np.asarray(rule.raw_lines) == np.asarray(windows.raw_lines)
+
+    short, long = clear_lines(4.0), clear_lines(16.0)
+    assert 5 <= short.sum() <= short.size - 5  # both reads in use
+    assert abs(int(long.sum()) - int(short.sum())) <= 2
+    assert np.sum(short != long) <= 4

@@ -50,9 +50,13 @@ FITTED_FAULTS = ("outer", "inner")
 MIN_INTERVAL_FS = 24_000.0
 MAX_INTERVAL_S = 1.5e-3
 MAX_RAW_LINES = 96
-# Relative standard error below which `recording_features` keeps a raw line's average over
-# the windows instead of reading it from the whole recording.
-CLEAR_LINE_ERROR = 0.1
+# Relative error of one window's read of a raw line below which `recording_features` keeps
+# the line's average over the windows instead of reading it from the whole recording.
+# Per window, not of the mean: the mean's error shrinks with the recording's length, and
+# judged by it a longer recording would hand ever weaker lines to the per-window read
+# (measured: 16 s of an inner-race recording at 48 kHz then fitted d_r 16-29 % low in
+# the noisy cases). 0.3 keeps 4 s recordings read as the mean's 10 % did (0.1 sqrt(8)).
+CLEAR_LINE_ERROR = 0.3
 
 
 class FeatureSpec(eqx.Module):
@@ -253,9 +257,9 @@ def recording_features(
     the number of independent (non-overlapping) windows: so a recording that varies from
     window to window (slip, speed drift) weights its features by how repeatable they are.
 
-    With `coherent_raw_lines` (the default), a raw-spectrum line that the windows do not
-    measure to within `CLEAR_LINE_ERROR` (relative standard error) is instead read from the
-    whole recording: a steady line's amplitude does not depend on the window's length
+    With `coherent_raw_lines` (the default), a raw-spectrum line that one window does not
+    measure to within `CLEAR_LINE_ERROR` (relative error) is instead read from the whole
+    recording: a steady line's amplitude does not depend on the window's length
     (measured: the BPFO line of a 4 s recording and of a 0.2 s simulation agree to 0.2 %),
     while the noise per bin falls with it, so the weak low harmonics that carry d_r stand
     sqrt(n / segment) times higher above sensor noise than in the averaged windows. Lines the
@@ -281,7 +285,8 @@ def recording_features(
     raw, raw_sigma = mean_and_error(per_window.raw_lines, per_window.raw_lines_sigma)
     if coherent_raw_lines:
         whole = features(x, fs, rpm, geometry, spec)
-        clear = raw > raw_sigma / CLEAR_LINE_ERROR
+        # One window's error (see CLEAR_LINE_ERROR): the same lines at any length.
+        clear = raw > raw_sigma * math.sqrt(independent) / CLEAR_LINE_ERROR
         raw = jnp.where(clear, raw, whole.raw_lines)
         raw_sigma = jnp.where(clear, raw_sigma, whole.raw_lines_sigma)
     env, env_sigma = mean_and_error(per_window.envelope_lines, per_window.envelope_lines_sigma)

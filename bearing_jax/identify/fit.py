@@ -97,8 +97,8 @@ class IdentifyOptions(eqx.Module):
         step_deg: solver step (degrees of shaft rotation).
         profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
             the drop a ball can reach, physics.md's effective drop).
-        coherent_raw_lines: read the raw-spectrum lines that the windows do not measure to
-            10 % from the recording's whole length (True: far above sensor noise), or average
+        coherent_raw_lines: read the raw-spectrum lines that one window does not measure
+            to 30 % from the recording's whole length (True: far above sensor noise), or average
             every line over the windows like the other features (False: for a recording whose
             speed wanders); see `recording_features`.
         interval_prior: where the recording resolves an entry-exit interval
