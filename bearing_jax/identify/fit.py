@@ -203,8 +203,8 @@ class Identification(eqx.Module):
             out.append(
                 f"d_r is determined to +-{100 * self.depth_std / self.depth:.0f} % only: it rests"
                 " on the weakest raw-spectrum lines, which sensor noise buries; a longer"
-                " recording sharpens it (measured on synthetic 10 and 3 dB recordings: 16 s"
-                " instead of 4 s cut the median d_r error from 51 % to 9 %)"
+                " recording sharpens it (measured on synthetic outer-race recordings at 10 and"
+                " 3 dB: 16 s instead of 4 s cut the median d_r error from 53 % to 11 %)"
             )
         return out
 
