@@ -21,7 +21,12 @@ from bearing_jax.identify import (
     residuals,
 )
 from bearing_jax.identify import fit as fit_module
-from bearing_jax.identify.features import recording_features, segment_starts
+from bearing_jax.identify.features import (
+    fault_frequency,
+    line_frequency_scale,
+    recording_features,
+    segment_starts,
+)
 from bearing_jax.identify.fit import _laplace_std
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
 
@@ -264,12 +269,14 @@ def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
     assert png.stat().st_size > 10_000
 
 
-def test_inner_race_window_of_whole_shaft_turns_matches_at_the_truth():
-    # The inner race's impacts are modulated once per shaft turn, so a window's features
-    # depend on the shaft phase it starts at unless it spans whole turns. A noise-free 48 kHz
-    # recording (synthetic case 11) read in 0.5 s windows (14.24 turns) matches the model at
-    # the truth less well (measured loss 0.013) than in the default window of 14 turns
-    # (0.0034). (Before clear raw lines kept the windows' average, 1.66 against 0.008.)
+def test_inner_race_window_matches_at_the_truth_in_whole_or_fractional_turns():
+    # The inner race's impacts are modulated once per shaft turn, so a window's features could
+    # depend on the shaft phase it starts at unless it spans whole turns. Read with a raw-line
+    # search of +-0.2 % of the highest harmonic (+-30 Hz here, which took in the +-fr
+    # sidebands), this noise-free 48 kHz recording (synthetic case 11) matched the model at
+    # the truth less well in 0.5 s windows (14.24 turns, loss 0.013) than in 14 turns
+    # (0.0034). Read within two bins of the located fault frequency, both match (measured
+    # 0.0054 and 0.0058).
     fs, rpm, width, depth = 48_000.0, 1708.83, 0.3847e-3, 5.356e-6
     x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
     at_truth = dict(start=(width, depth), n_starts=1, max_iterations=0)
@@ -279,34 +286,50 @@ def test_inner_race_window_of_whole_shaft_turns_matches_at_the_truth():
     fractional = identify(
         x, fs, rpm, fault="inner", options=IdentifyOptions(sim_duration=0.5, **at_truth)
     )
-    assert whole.loss < 0.05
-    assert fractional.loss > 2 * whole.loss
+    assert whole.loss < 0.02
+    assert fractional.loss < 0.02
 
 
 def test_inner_race_raw_lines_read_as_the_model_window_reads_them(monkeypatch):
-    # An inner-race fault's lines sit at a fr + b fc; some lie closer together than the 0.5 s
-    # model window resolves, so the whole recording resolves what the window blends. Read from
-    # the whole recording, the raw lines of this noise-free 48 kHz recording (synthetic case
-    # 5) sit 5-16 % below the model window's at many harmonics (loss at the truth 4.2); lines
-    # the windows measure clearly therefore keep the windows' average (loss 0.01).
+    # 2 BPFI lies 2.2 Hz from 3 BPFO (the healthy bearing's varying compliance), inside the
+    # main lobe of the 15-turn window, which reads the two lines' sum at a relative phase the
+    # recording's windows do not share with the model's (measured: 15 % above the model at
+    # the truth of this noise-free 48 kHz recording, synthetic case 5). That harmonic is left
+    # out; every other raw line, read from the windows or from the whole recording, matches
+    # the model's within 1 % (read within +-0.2 % of the highest harmonic instead of two
+    # bins, the whole recording's lines had come out 5-16 % low at many harmonics).
     fs, rpm, width, depth = 48_000.0, 1760.4087, 0.27204e-3, 3.83997e-6
     x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
     options = IdentifyOptions(start=(width, depth), n_starts=1, max_iterations=0)
+    n_window = int(round(options.window_seconds("inner", rpm) * fs))
+    spec = FeatureSpec.for_recording("inner", fs, rpm, G, window_s=n_window / fs)
+    assert spec.blended_raw_lines == (2,)
     fit = identify(x, fs, rpm, fault="inner", options=options)
     assert fit.loss < 0.05
+    model = fit.gain * np.asarray(fit.simulated.raw_lines)
 
-    def mismatch(raw_lines):
-        ratio = np.asarray(raw_lines) / (fit.gain * np.asarray(fit.simulated.raw_lines))
-        return float(np.sqrt(np.mean((ratio[:24] - 1.0) ** 2)))
+    def worst(raw_lines):
+        return float(np.max(np.abs(np.asarray(raw_lines)[:24] / model[:24] - 1.0)))
 
-    assert mismatch(fit.recorded.raw_lines) < 0.02
-    # Every line from the whole recording, as before: the mismatch the rule removes.
+    assert model.size == spec.n_raw_lines - 1
+    assert worst(fit.recorded.raw_lines) < 0.015
+    per_window = recording_features(jnp.asarray(x), fs, rpm, G, spec, n_window, False)
+    assert worst(per_window.raw_lines) < 0.015
     features_module = importlib.import_module("bearing_jax.identify.features")
-    monkeypatch.setattr(features_module, "CLEAR_LINE_ERROR", 0.0)
-    n_window = int(round(options.window_seconds("inner", rpm) * fs))
-    spec = FeatureSpec.for_recording("inner", fs, rpm, bj.bearing("6205"))
-    whole = recording_features(jnp.asarray(x), fs, rpm, bj.bearing("6205"), spec, n_window)
-    assert mismatch(whole.raw_lines) > 0.04
+    monkeypatch.setattr(features_module, "CLEAR_LINE_ERROR", 0.0)  # every line whole
+    assert worst(recording_features(jnp.asarray(x), fs, rpm, G, spec, n_window).raw_lines) < 0.015
+    monkeypatch.undo()
+
+    kept = identify(
+        x,
+        fs,
+        rpm,
+        fault="inner",
+        options=options,
+        spec=FeatureSpec.for_recording("inner", fs, rpm, G),
+    )
+    line_2 = kept.recorded.raw_lines[1] / (kept.gain * kept.simulated.raw_lines[1])
+    assert line_2 > 1.1
 
 
 def test_which_raw_lines_count_as_clear_does_not_depend_on_the_recording_length():
@@ -331,3 +354,32 @@ def test_which_raw_lines_count_as_clear_does_not_depend_on_the_recording_length(
     assert 5 <= short.sum() <= short.size - 5  # both reads in use
     assert abs(int(long.sum()) - int(short.sum())) <= 2
     assert np.sum(short != long) <= 4
+
+
+def test_raw_lines_are_read_at_the_recordings_own_fault_frequency():
+    # A speed 0.07 % above the nominal one puts the 48th BPFO harmonic of a 12 kHz recording
+    # 3.5 Hz (14 bins of 4 s) from where the nominal speed puts it, and each raw line is read
+    # within two bins: `line_frequency_scale` finds the recording's lines as one comb, so they
+    # read as they do at the true speed, with or without noise; noise alone moves nothing.
+    fs, rpm, error = 12_000.0, 1750.0, 7e-4
+    sim = bj.simulate(
+        bj.OuterRaceDefect(0.3e-3, 2.0e-6), rpm=rpm * (1 + error), duration=4.0, fs=fs
+    )
+    x = np.asarray(sim.signal)
+    spec = FeatureSpec.for_recording("outer", fs, rpm, G)
+    f0 = fault_frequency(G, rpm, "outer")
+    grid_step = 0.5 * (fs / x.size) / (0.45 * fs)
+    for y in (x, np.asarray(bj.add_sensor_noise(x, snr_db=3.0, seed=5))):
+        assert abs(float(line_frequency_scale(y, fs, f0, spec)) - (1 + error)) <= grid_step
+    noise = np.random.default_rng(0).normal(size=x.size)
+    assert float(line_frequency_scale(noise, fs, f0, spec)) == 1.0
+
+    n_window = int(round(IdentifyOptions().window_seconds("outer", rpm) * fs))
+    at_nominal = recording_features(jnp.asarray(x), fs, rpm, G, spec, n_window)
+    at_true = recording_features(jnp.asarray(x), fs, rpm * (1 + error), G, spec, n_window)
+    np.testing.assert_allclose(at_nominal.raw_lines, at_true.raw_lines, rtol=0.02)
+    # Read at the nominal speed, the whole recording's upper harmonics miss their lines.
+    top = slice(spec.n_raw_lines // 2, None)
+    nominal = features(jnp.asarray(x), fs, rpm, G, spec).raw_lines[top]
+    true = features(jnp.asarray(x), fs, rpm * (1 + error), G, spec).raw_lines[top]
+    assert np.median(np.asarray(nominal) / np.asarray(true)) < 0.5

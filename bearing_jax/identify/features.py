@@ -50,6 +50,10 @@ FITTED_FAULTS = ("outer", "inner")
 MIN_INTERVAL_FS = 24_000.0
 MAX_INTERVAL_S = 1.5e-3
 MAX_RAW_LINES = 96
+# BPFO harmonics a healthy bearing's varying compliance puts into the raw spectrum strongly
+# enough to blend with an inner-race line (measured, the 6205 model at 1760 rpm: n <= 12
+# within a factor 10 of the strongest, n = 16-50 at 5e-3 to 6e-5 of it).
+COMPLIANCE_HARMONICS = 12
 # Relative error of one window's read of a raw line below which `recording_features` keeps
 # the line's average over the windows instead of reading it from the whole recording.
 # Per window, not of the mean: the mean's error shrinks with the recording's length, and
@@ -57,6 +61,9 @@ MAX_RAW_LINES = 96
 # (measured: 16 s of an inner-race recording at 48 kHz then fitted d_r 16-29 % low in
 # the noisy cases). 0.3 keeps 4 s recordings read as the mean's 10 % did (0.1 sqrt(8)).
 CLEAR_LINE_ERROR = 0.3
+# How far (in noise deviations) a comb of raw lines must stand out for `line_frequency_scale`
+# to move the fault frequency.
+COMB_SIGNIFICANCE = 6.0
 
 
 class FeatureSpec(eqx.Module):
@@ -68,10 +75,14 @@ class FeatureSpec(eqx.Module):
         band_lo_hz: lower edge of the first band (Hz); above the strong raw lines.
         n_raw_lines: raw-spectrum harmonics of the fault frequency (`for_recording` picks
             all below 0.45 fs).
-        line_search: half-width of the search for each raw line, relative to the highest
-            harmonic's frequency (room for a speed error), at least two bins.
+        line_search: relative range of fault frequencies (1 +- line_search times the nominal)
+            within which `recording_features` locates a recording's raw lines (room for a
+            speed error; see `line_frequency_scale`). Each line is then read within two bins.
         n_envelope_lines: squared-envelope harmonics of the fault frequency.
         n_sideband_harmonics: inner race only: harmonics whose +-fr sidebands are read.
+        blended_raw_lines: raw harmonics (1-based) read but left out of the features:
+            `for_recording` names those the feature window blends with another line
+            (`blended_harmonics`).
     """
 
     fault: str = eqx.field(static=True, default="outer")
@@ -81,21 +92,36 @@ class FeatureSpec(eqx.Module):
     line_search: float = eqx.field(static=True, default=0.002)
     n_envelope_lines: int = eqx.field(static=True, default=5)
     n_sideband_harmonics: int = eqx.field(static=True, default=2)
+    blended_raw_lines: tuple[int, ...] = eqx.field(static=True, default=())
 
     def __check_init__(self):
         if self.fault not in FITTED_FAULTS:
             raise ValueError(f"fault must be one of {FITTED_FAULTS}, got {self.fault!r}")
+        if not set(self.blended_raw_lines) < set(range(1, self.n_raw_lines + 1)):
+            raise ValueError(
+                f"blended_raw_lines {self.blended_raw_lines} must leave some of harmonics "
+                f"1..{self.n_raw_lines}"
+            )
 
     @classmethod
     def for_recording(
-        cls, fault: str, fs: float, rpm: float, geometry: BearingGeometry, **kwargs
+        cls,
+        fault: str,
+        fs: float,
+        rpm: float,
+        geometry: BearingGeometry,
+        window_s: float | None = None,
+        **kwargs,
     ) -> FeatureSpec:
         """The default spec for a recording: the raw harmonics below 0.45 fs (at most 96),
         their count rounded down to a multiple of 8 so that nearby speeds share a shape (and
-        the compiled fit)."""
+        the compiled fit); with the feature window's length `window_s`, less the harmonics
+        it blends (`blended_harmonics`)."""
         f0 = float(fault_frequency(geometry, rpm, fault))
         n_below = math.floor(0.45 * fs / f0)
         n_raw = int(min(MAX_RAW_LINES, max(3, n_below - n_below % 8 if n_below >= 8 else n_below)))
+        if window_s is not None and "blended_raw_lines" not in kwargs:
+            kwargs["blended_raw_lines"] = blended_harmonics(geometry, rpm, fault, n_raw, window_s)
         return cls(fault=fault, n_raw_lines=n_raw, **kwargs)
 
     def band_edges(self, fs: float) -> np.ndarray:
@@ -136,6 +162,32 @@ def fault_frequency(geometry: BearingGeometry, rpm: ArrayLike, fault: str) -> Ar
     """Characteristic frequency (Hz) of an outer- or inner-race fault."""
     f = fault_frequencies(geometry, rpm)
     return f.bpfo if fault == "outer" else f.bpfi
+
+
+def blended_harmonics(
+    geometry: BearingGeometry, rpm: float, fault: str, n: int, window_s: float
+) -> tuple[int, ...]:
+    """Harmonics k = 1..n of an inner-race fault frequency that a Hann window of `window_s`
+    seconds blends with one of the first `COMPLIANCE_HARMONICS` harmonics of BPFO (closer
+    than its main lobe's half-width 2 / window_s); none for an outer-race fault.
+
+    A healthy bearing's varying compliance vibrates at BPFO and its harmonics. With the 6205,
+    2 BPFI (10.830 fr) lies 0.076 fr from 3 BPFO (2.2 Hz at 1750 rpm), inside the main lobe
+    of a 0.5 s window, which then reads the two lines' sum at their relative phase: a phase
+    the single simulated window and the recording's windows do not share. Measured at the
+    truth, noise-free: a 48 kHz recording's windows read that line 15 % above the model's;
+    at 12 kHz the whole recording, which resolves the two, read it 35-47 % below the
+    windows; the other harmonics agree to 0.6 %. (Such a line pulled 4 s, 12 kHz fits of
+    small defects 9-14 % high in d_r.)
+    """
+    if fault != "inner":
+        return ()
+    f = fault_frequencies(geometry, rpm)
+    bpfi, bpfo = float(f.bpfi), float(f.bpfo)
+    k = np.arange(1, n + 1)
+    partners = np.arange(1, COMPLIANCE_HARMONICS + 1) * bpfo
+    gap = np.min(np.abs(k[:, None] * bpfi - partners[None, :]), axis=1)
+    return tuple(int(i) for i in k[gap < 2.0 / window_s])
 
 
 def _psd(x: Array, fs: float) -> tuple[np.ndarray, Array]:
@@ -195,14 +247,15 @@ def features(
     w = jnp.asarray(np.hanning(n), x.dtype)
     raw = jnp.abs(jnp.fft.rfft(x * w)) * (2.0 / jnp.sum(w))
     raw_freqs = jnp.asarray(np.fft.rfftfreq(n, 1.0 / fs))
-    df = fs / n
-    search = jnp.maximum(2.0 * df, spec.line_search * spec.n_raw_lines * f0)
-    max_bins = int(math.ceil(spec.line_search * 0.45 * fs / df)) + 2
-    raw_lines = sig.harmonics(
-        raw_freqs, raw, f0, n=spec.n_raw_lines, search_hz=search, window="hann", max_bins=max_bins
-    )
+    # Within two bins of k f0: the fault frequency is the recording's own (`recording_features`
+    # locates it), and a wider search would read a line buried in noise as the largest of its
+    # noise bins.
+    raw_lines = sig.harmonics(raw_freqs, raw, f0, n=spec.n_raw_lines, window="hann")
 
     raw_h, raw_floor = _height(raw_lines)
+    if spec.blended_raw_lines:
+        keep = np.setdiff1d(np.arange(spec.n_raw_lines), np.asarray(spec.blended_raw_lines) - 1)
+        raw_h, raw_floor = raw_h[keep], raw_floor[keep]
 
     ses_freqs, ses = sig.squared_envelope_spectrum(x, fs, window="hann")
     env = [_height(sig.harmonics(ses_freqs, ses, f0, n=spec.n_envelope_lines, window="hann"))]
@@ -227,6 +280,38 @@ def features(
         envelope_kurtosis=sig.kurtosis(envelope),
         impact_interval_s=interval,
     )
+
+
+def line_frequency_scale(x: ArrayLike, fs: float, f0_hz: ArrayLike, spec: FeatureSpec) -> Array:
+    """The factor s in 1 +- `spec.line_search` that puts the raw lines of recording `x` at
+    k s f0_hz, k = 1..`spec.n_raw_lines`: 1 where no comb of lines stands out of the noise.
+
+    A speed known to 0.1 % leaves the 96th harmonic of a 48 kHz inner-race recording 15 Hz
+    (60 bins of 4 s) from its nominal frequency, and searching each line that far reads a
+    line buried in noise as the largest of its noise bins (measured, 4 s inner-race
+    recordings at 48 kHz, 3-20 dB: d_r fitted 6-27 % low on average over noise draws). So the
+    lines are located together, as the comb that maximises the sum over k of the log power
+    at k s f0 (logs, so that every harmonic counts alike and the highest, which fix s most
+    finely, are not outweighed by the strongest), on a grid that moves the highest harmonic
+    by half a bin per step. The choice of s is not differentiated.
+    """
+    x = jnp.asarray(x)
+    x = x - jnp.mean(x)
+    n = x.shape[-1]
+    power = jnp.abs(jnp.fft.rfft(x * jnp.asarray(np.hanning(n), x.dtype))) ** 2
+    df = fs / n
+    n_grid = 2 * math.ceil(spec.line_search * 0.45 * fs / (0.5 * df)) + 1
+    scales = 1.0 + spec.line_search * jnp.linspace(-1.0, 1.0, n_grid, dtype=x.dtype)
+    k = jnp.arange(1, spec.n_raw_lines + 1, dtype=x.dtype)
+    hz = jax.lax.stop_gradient(scales[:, None] * k[None, :] * jnp.asarray(f0_hz, x.dtype))
+    bins = jnp.clip(jnp.round(hz / df).astype(jnp.int32), 1, power.shape[-1] - 1)
+    log_power = jnp.log(power + 1e-30 * jnp.mean(power) + jnp.finfo(x.dtype).tiny)
+    score = jnp.sum(log_power[bins], axis=1)
+    # On noise alone each log power scatters by pi / sqrt(6) (log of an exponential): a comb
+    # counts only if it stands COMB_SIGNIFICANCE such deviations of its sum above the median.
+    spread = math.pi / math.sqrt(6.0) * math.sqrt(spec.n_raw_lines)
+    found = jnp.max(score) - jnp.median(score) > COMB_SIGNIFICANCE * spread
+    return jax.lax.stop_gradient(jnp.where(found, scales[jnp.argmax(score)], 1.0))
 
 
 def segment_starts(n_samples: int, segment: int) -> np.ndarray:
@@ -268,9 +353,15 @@ def recording_features(
     0.5 s window resolves, and read from the whole recording they came out 5-16 % below the
     model window's (measured, 48 kHz). A recording whose speed wanders smears the lines: pass
     False to average them all.
+
+    Every feature is read at the recording's own fault frequency: `line_frequency_scale`
+    times the nominal one at `rpm`.
     """
     x = jnp.asarray(x)
     n = x.shape[-1]
+    # The recording's own fault frequency (all kinematic lines scale with the speed).
+    f0 = fault_frequency(geometry, rpm, spec.fault)
+    rpm = rpm * line_frequency_scale(x, fs, f0, spec)
     starts = segment_starts(n, segment)
     windows = x[jnp.asarray(starts)[:, None] + jnp.arange(segment)[None, :]]
     per_window = jax.vmap(lambda w: features(w, fs, rpm, geometry, spec))(windows)

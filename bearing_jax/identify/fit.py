@@ -92,7 +92,10 @@ class IdentifyOptions(eqx.Module):
             (`identify/README.md`). Most of the 48 kHz mismatch was the raw lines' whole-
             recording read, since limited to lines the windows do not measure clearly
             (`recording_features`): with that, 1708.8 rpm reads 0.013 with 0.5 s and 0.0034
-            with 14 turns.
+            with 14 turns; with every raw line read within two bins of the recording's own
+            fault frequency (`line_frequency_scale`; the wider search had picked up the
+            phase-dependent +-fr sidebands), 0.0054 and 0.0058: the window's length no
+            longer matters there. Whole turns are kept: the studies measured them.
         settle: seconds simulated and dropped before each evaluation.
         step_deg: solver step (degrees of shaft rotation).
         profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
@@ -367,8 +370,9 @@ def identify(
     x = np.asarray(signal, dtype=np.float64)
     fs, rpm = float(fs), float(rpm)
     _check_recording(x, fs, rpm, geometry, fault)
-    spec = FeatureSpec.for_recording(fault, fs, rpm, geometry) if spec is None else spec
     n_window = min(int(round(options.window_seconds(fault, rpm) * fs)), x.size)
+    if spec is None:
+        spec = FeatureSpec.for_recording(fault, fs, rpm, geometry, window_s=n_window / fs)
     problem = _Problem(
         fault=fault,
         fs=fs,
