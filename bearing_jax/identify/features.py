@@ -15,7 +15,10 @@ in closed form (see `loss`). They are:
   quasi-static load redistribution dominate, are the only features whose *shape* depends on
   d_r (a 10 % change of d_r moves the BPFO line by ~0.3 decades against the others; the other
   harmonics move by ~0.01): they carry the depth, but they are weak (~1e-9 of the signal
-  power), so sensor noise buries them long before it reaches the other features.
+  power), so sensor noise buries them long before it reaches the other features. Each line
+  is read within two bins of k f0, at the recording's own f0 (`line_frequency_scale`), and
+  an inner-race harmonic that the window blends with a line of the healthy bearing is left
+  out (`blended_harmonics`).
 - `envelope_lines`: heights above the local median (u^2) of the squared envelope spectrum's
   lines at k times the fault frequency (and, for inner-race faults, the +-fr sidebands of
   the first harmonics): the paper's diagnostic lines.
@@ -348,11 +351,12 @@ def recording_features(
     (measured: the BPFO line of a 4 s recording and of a 0.2 s simulation agree to 0.2 %),
     while the noise per bin falls with it, so the weak low harmonics that carry d_r stand
     sqrt(n / segment) times higher above sensor noise than in the averaged windows. Lines the
-    windows measure clearly keep the windows' average, because the whole recording resolves
-    what a window blends: an inner-race fault's lines sit at a fr + b fc, some closer than a
-    0.5 s window resolves, and read from the whole recording they came out 5-16 % below the
-    model window's (measured, 48 kHz). A recording whose speed wanders smears the lines: pass
-    False to average them all.
+    windows measure clearly keep the windows' average. (That rule was made when every line
+    was searched within +-0.2 % of the highest harmonic: the whole recording then read many
+    inner-race lines 5-16 % below the model window's, since the search took in neighbours
+    that a window blends. Read within two bins, the two reads of a noise-free recording
+    agree to 1 %.) A recording whose speed wanders smears the lines: pass False to average
+    them all.
 
     Every feature is read at the recording's own fault frequency: `line_frequency_scale`
     times the nominal one at `rpm`.

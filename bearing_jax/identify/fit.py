@@ -206,8 +206,9 @@ class Identification(eqx.Module):
             out.append(
                 f"d_r is determined to +-{100 * self.depth_std / self.depth:.0f} % only: it rests"
                 " on the weakest raw-spectrum lines, which sensor noise buries; a longer"
-                " recording sharpens it (measured on synthetic outer-race recordings at 10 and"
-                " 3 dB: 16 s instead of 4 s cut the median d_r error from 53 % to 11 %)"
+                " recording sharpens it (measured on synthetic recordings at 10 and 3 dB: 16 s"
+                " instead of 4 s cut the median d_r error from 50 % to 11 % for an outer-race"
+                " and from 10 % to 2 % for an inner-race defect)"
             )
         return out
 
