@@ -180,7 +180,7 @@ def blended_harmonics(
     the single simulated window and the recording's windows do not share. Measured at the
     truth, noise-free: a 48 kHz recording's windows read that line 15 % above the model's;
     at 12 kHz the whole recording, which resolves the two, read it 35-47 % below the
-    windows; the other harmonics agree to 0.6 %. (Such a line pulled 4 s, 12 kHz fits of
+    windows; the other harmonics agree within 1 %. (Such a line pulled 4 s, 12 kHz fits of
     small defects 9-14 % high in d_r.)
     """
     if fault != "inner":
