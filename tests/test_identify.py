@@ -18,6 +18,7 @@ from bearing_jax.identify import (
     LossWeights,
     features,
     identify,
+    linearised_estimate,
     residuals,
 )
 from bearing_jax.identify import fit as fit_module
@@ -383,3 +384,19 @@ def test_raw_lines_are_read_at_the_recordings_own_fault_frequency():
     nominal = features(jnp.asarray(x), fs, rpm, G, spec).raw_lines[top]
     true = features(jnp.asarray(x), fs, rpm * (1 + error), G, spec).raw_lines[top]
     assert np.median(np.asarray(nominal) / np.asarray(true)) < 0.5
+
+
+def test_linearised_estimate_stays_at_the_truth_and_pulls_the_width_back(recording):
+    # One undamped Gauss-Newton step: from the truth of a noise-free recording of the model
+    # it stays there (measured: width +0.00 %, d_r -0.1 %); from 10 % too wide and 20 % too
+    # shallow it brings the width back within 1 % (measured -0.2 %) and d_r closer (-11 %).
+    at_truth = linearised_estimate(
+        recording, FS, RPM, fault="outer", width=TRUE_WIDTH, depth=TRUE_DEPTH
+    )
+    assert float(at_truth.width) == pytest.approx(TRUE_WIDTH, rel=1e-3)
+    assert float(at_truth.depth) == pytest.approx(TRUE_DEPTH, rel=1e-2)
+    off = linearised_estimate(
+        recording, FS, RPM, fault="outer", width=1.1 * TRUE_WIDTH, depth=0.8 * TRUE_DEPTH
+    )
+    assert float(off.width) == pytest.approx(TRUE_WIDTH, rel=1e-2)
+    assert abs(float(off.depth) / TRUE_DEPTH - 1.0) < 0.15

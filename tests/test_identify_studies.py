@@ -86,3 +86,18 @@ def test_cwru_sizes_skips_without_data(tmp_path):
     assert proc.returncode == 0
     assert "skipped" in proc.stderr
     assert not (tmp_path / "cwru_sizes.json").exists()
+
+
+@pytest.mark.slow
+def test_noise_bias_quick(tmp_path):
+    proc = _run("noise_bias.py", tmp_path)
+    md = (tmp_path / "noise_bias_outer.md").read_text()
+    data = json.loads((tmp_path / "noise_bias_outer.json").read_text())
+    assert "| # | fs kHz |" in md and "draws: d_r mean" in md
+    assert data["settings"]["quick"] and data["summary"]["n"] == 2
+    (case,) = data["cases"]
+    assert len(case["depth_err_pct"]) == 2 and case["snr_db"] == 10.0
+    # Two different noise draws read differently, and the summary is their mean.
+    assert case["depth_err_pct"][0] != case["depth_err_pct"][1]
+    assert data["summary"]["mean"] == pytest.approx(sum(case["depth_err_pct"]) / 2)
+    assert "draw 1/2" in proc.stderr  # progress goes to stderr

@@ -7,6 +7,7 @@ from .features import features as features
 from .fit import Identification as Identification
 from .fit import IdentifyOptions as IdentifyOptions
 from .fit import identify as identify
+from .fit import linearised_estimate as linearised_estimate
 from .interval import EntryExitInterval as EntryExitInterval
 from .interval import entry_exit_interval as entry_exit_interval
 from .loss import LossWeights as LossWeights

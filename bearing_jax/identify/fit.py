@@ -53,7 +53,7 @@ from .features import (
 )
 from .interval import entry_exit_interval
 from .loss import LossWeights, Residuals, residuals
-from .parameters import Bounds, to_physical, to_unconstrained
+from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
 
 MIN_FAULT_PERIODS = 20
 # The model-free interval width's systematic error, as measured: +5 to +17 % on the paper's
@@ -367,31 +367,9 @@ def identify(
             the start chosen).
     """
     t_start = time.perf_counter()
-    geometry = bearing(bearing_name)
-    x = np.asarray(signal, dtype=np.float64)
     fs, rpm = float(fs), float(rpm)
-    _check_recording(x, fs, rpm, geometry, fault)
-    n_window = min(int(round(options.window_seconds(fault, rpm) * fs)), x.size)
-    if spec is None:
-        spec = FeatureSpec.for_recording(fault, fs, rpm, geometry, window_s=n_window / fs)
-    problem = _Problem(
-        fault=fault,
-        fs=fs,
-        n_samples=n_window,
-        step_rpm=canonical_step_rpm(rpm * (1.0 + bounds.rpm_tolerance), fs, options.step_deg),
-        geometry=geometry,
-        params=params,
-        bounds=bounds,
-        weights=weights,
-        spec=spec,
-        profile=options.profile,
-        step_deg=float(options.step_deg),
-        settle=float(options.settle),
-        rpm=jnp.asarray(rpm),
-        **_interval_prior(x, fs, rpm, geometry, options),
-    )
-    recorded = _recording_features(
-        jnp.asarray(x), fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
+    problem, recorded = _setup(
+        signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec
     )
 
     def evaluate(u) -> tuple[_Evaluation, float]:
@@ -470,6 +448,71 @@ def identify(
         simulated=ev.simulated,
         at_bound=_at_bound(u, bounds),
     )
+
+
+def _setup(signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec):
+    """The checked recording's fit problem and features (see `identify`'s arguments)."""
+    geometry = bearing(bearing_name)
+    x = np.asarray(signal, dtype=np.float64)
+    _check_recording(x, fs, rpm, geometry, fault)
+    n_window = min(int(round(options.window_seconds(fault, rpm) * fs)), x.size)
+    if spec is None:
+        spec = FeatureSpec.for_recording(fault, fs, rpm, geometry, window_s=n_window / fs)
+    problem = _Problem(
+        fault=fault,
+        fs=fs,
+        n_samples=n_window,
+        step_rpm=canonical_step_rpm(rpm * (1.0 + bounds.rpm_tolerance), fs, options.step_deg),
+        geometry=geometry,
+        params=params,
+        bounds=bounds,
+        weights=weights,
+        spec=spec,
+        profile=options.profile,
+        step_deg=float(options.step_deg),
+        settle=float(options.settle),
+        rpm=jnp.asarray(rpm),
+        **_interval_prior(x, fs, rpm, geometry, options),
+    )
+    recorded = _recording_features(
+        jnp.asarray(x), fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
+    )
+    return problem, recorded
+
+
+def linearised_estimate(
+    signal,
+    fs: float,
+    rpm: float,
+    *,
+    fault: str,
+    width: float,
+    depth: float,
+    bearing_name: BearingGeometry | str = "6205",
+    params: ModelParameters | None = None,
+    bounds: Bounds = Bounds(),  # noqa: B008 (immutable module)
+    weights: LossWeights = LossWeights(),  # noqa: B008
+    options: IdentifyOptions = IdentifyOptions(),  # noqa: B008
+    spec: FeatureSpec | None = None,
+) -> DefectEstimate:
+    """The estimate one undamped Gauss-Newton step from (width m, depth m): where `identify`
+    would end if the residuals were linear in the (unconstrained) parameters.
+
+    Started at the truth of a synthetic recording, its offset from the truth is the fit's
+    error to first order, at the cost of one evaluation instead of a fit (measured, 4 s
+    inner-race recordings at 3-20 dB: within 6 points of the fitted d_r error), so many noise
+    draws can tell a bias from scatter (`identify/noise_bias.py`). Arguments as `identify`'s
+    (the speed is held at `rpm`).
+    """
+    fs, rpm = float(fs), float(rpm)
+    problem, recorded = _setup(
+        signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec
+    )
+    u = to_unconstrained(width, depth, bounds, rpm, rpm)
+    ev = _evaluate(u, problem, recorded)
+    J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
+    step = np.linalg.lstsq(J, -r, rcond=None)[0]
+    return to_physical(jnp.asarray(np.asarray(u) + step), bounds, rpm)
 
 
 def _interval_prior(x, fs, rpm, geometry, options) -> dict:
