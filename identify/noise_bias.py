@@ -7,7 +7,7 @@ adds `--draws` independent noise draws to each simulated recording, and reads ea
 fit's error to first order, at the cost of one evaluation instead of a fit. A mean over the
 draws far from 0 (compared with rms / sqrt(draws)) is a bias of the features or the loss.
 
-    .venv/bin/python identify/noise_bias.py --fault inner --out /tmp/nb     # 11 cases x 6 draws
+    .venv/bin/python identify/noise_bias.py --fault inner --out /tmp/nb     # 12 cases x 6 draws
     .venv/bin/python identify/noise_bias.py --quick --out /tmp/nb           # smoke test
 
 Writes `noise_bias_<fault>.md` and `.json` into `--out`; progress goes to stderr. Noise seeds

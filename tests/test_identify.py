@@ -4,6 +4,7 @@ import importlib
 import json
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -16,6 +17,7 @@ from bearing_jax.identify import (
     FeatureSpec,
     IdentifyOptions,
     LossWeights,
+    expected_features,
     features,
     identify,
     linearised_estimate,
@@ -144,6 +146,34 @@ def test_closed_form_noise_level(recording, model_features):
     r = residuals(features(noisy, FS, RPM, G, SPEC), model_features, LossWeights())
     assert float(r.noise) == pytest.approx(2 * sigma**2 / FS, rel=0.1)  # one-sided PSD
     assert float(r.gain) == pytest.approx(1.0, rel=0.1)
+
+
+def test_errors_at_the_prediction_remove_the_self_weighting_bias(model_features):
+    """Band powers that scatter (Gamma, 30 % relative error) about 3 times the model's: with
+    each error taken at its recorded value the fitted gain comes out low (a band that noise
+    pushed down weighs more); taken at the prediction (`expected_features`, as `identify`
+    takes them) it is unbiased."""
+    weights = LossWeights(raw_lines=0.0, envelope_lines=0.0)
+    relative, gain = 0.3, 3.0
+
+    @jax.jit
+    def gains(bands):
+        rec = eqx.tree_at(
+            lambda f: (f.bands, f.bands_sigma), model_features, (bands, relative * bands)
+        )
+        first = residuals(rec, model_features, weights)
+        reference = expected_features(rec, model_features, first)
+        return first.gain, residuals(rec, model_features, weights, reference).gain
+
+    rng = np.random.default_rng(0)
+    shape, model = 1.0 / relative**2, np.asarray(model_features.bands)
+    draws = [
+        gains(jnp.asarray(gain * model * rng.gamma(shape, 1.0 / shape, model.shape)))
+        for _ in range(400)
+    ]
+    at_recorded, at_prediction = np.mean(np.asarray(draws), axis=0) / gain
+    assert at_recorded < 0.9  # measured 0.84
+    assert abs(at_prediction - 1.0) < 0.02  # measured 0.997 +- 0.004
 
 
 def test_wrong_width_costs_more(recording, model_features):
@@ -389,7 +419,8 @@ def test_raw_lines_are_read_at_the_recordings_own_fault_frequency():
 def test_linearised_estimate_stays_at_the_truth_and_pulls_the_width_back(recording):
     # One undamped Gauss-Newton step: from the truth of a noise-free recording of the model
     # it stays there (measured: width +0.00 %, d_r -0.1 %); from 10 % too wide and 20 % too
-    # shallow it brings the width back within 1 % (measured -0.2 %) and d_r closer (-11 %).
+    # shallow it brings the width back within 1 % (measured -0.2 %) and d_r closer (-15.5 %,
+    # with the errors taken at the wrong start's prediction; -11 % at the recorded values).
     at_truth = linearised_estimate(
         recording, FS, RPM, fault="outer", width=TRUE_WIDTH, depth=TRUE_DEPTH
     )
@@ -399,4 +430,4 @@ def test_linearised_estimate_stays_at_the_truth_and_pulls_the_width_back(recordi
         recording, FS, RPM, fault="outer", width=1.1 * TRUE_WIDTH, depth=0.8 * TRUE_DEPTH
     )
     assert float(off.width) == pytest.approx(TRUE_WIDTH, rel=1e-2)
-    assert abs(float(off.depth) / TRUE_DEPTH - 1.0) < 0.15
+    assert abs(float(off.depth) / TRUE_DEPTH - 1.0) < 0.18

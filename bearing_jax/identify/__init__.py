@@ -11,6 +11,7 @@ from .fit import linearised_estimate as linearised_estimate
 from .interval import EntryExitInterval as EntryExitInterval
 from .interval import entry_exit_interval as entry_exit_interval
 from .loss import LossWeights as LossWeights
+from .loss import expected_features as expected_features
 from .loss import residuals as residuals
 from .parameters import Bounds as Bounds
 from .parameters import DefectEstimate as DefectEstimate

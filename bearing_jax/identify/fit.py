@@ -5,15 +5,20 @@ the Jacobian by forward-mode differentiation through the RK4 solver (two or thre
 parameters: forward mode costs a few forward runs and no tape). The damped Gauss-Newton
 direction goes through an optax chain that clips it to a trust radius in the unconstrained
 parameters and scales it by a step schedule; a step that does not lower the loss is
-rejected and the damping raised, one that does lowers it. Gradient descent proper
+rejected and the damping raised, one that does lowers it. The residuals' expected errors
+are taken at the model's prediction and renewed after every accepted step (iteratively
+reweighted least squares, `loss.expected_features`): errors taken at the recorded values biased d_r
+(measured in loss.py's docstring). Gradient descent proper
 (`method="adam"`: optax Adam with a cosine schedule and global-norm clipping on the exact
 gradient 2 J^T r) is available for comparison; it needs several times more iterations.
 
 The recording's features are averaged over windows as long as the simulated one
-(`features.recording_features`), so model and recording are read alike. The evaluation
-(residuals, Jacobian and simulated features) is one module-level jitted function of the
-fitted vector, the recorded features and the settings, so a second recording of the same
-length, rate and settings reuses the compiled code (the speed is traced; the solver's
+(`features.recording_features`), so model and recording are read alike. An evaluation is
+two module-level jitted functions: the simulated features and their forward-mode Jacobian
+(the solver run), then the residuals and their Jacobian from those (cheap, so the errors'
+reference can be renewed without another run). Both take the fitted vector, the recorded
+features and the settings as arguments, so a second recording of the same length, rate and
+settings reuses the compiled code (the speed is traced; the solver's
 sub-step count, which sets shapes, comes from a speed rounded with `canonical_step_rpm`).
 
 Multi-start: the loss at several initial guesses is evaluated in one vmapped batch of
@@ -52,7 +57,7 @@ from .features import (
     recording_features,
 )
 from .interval import entry_exit_interval
-from .loss import LossWeights, Residuals, residuals
+from .loss import LossWeights, Residuals, expected_features, residuals
 from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
 
 MIN_FAULT_PERIODS = 20
@@ -273,17 +278,18 @@ class _Problem(eqx.Module):
     interval_width: Array
     interval_sigma: Array
 
-    def residuals(self, u: Array, recorded: Features) -> tuple[Array, Residuals, Features]:
-        """The residual vector at u (the feature residuals, then the interval prior's), the
-        feature fit and the simulated features."""
-        sim = self.simulated_features(u)
-        out = residuals(recorded, sim, self.weights)
+    def residuals(
+        self, u: Array, simulated: Features, recorded: Features, reference: Features
+    ) -> tuple[Array, Residuals]:
+        """The residual vector at u with features `simulated` (the feature residuals, errors
+        taken at `reference`, then the interval prior's) and the feature fit."""
+        out = residuals(recorded, simulated, self.weights, reference)
         width = to_physical(u, self.bounds, self.rpm).width
         known = jnp.isfinite(self.interval_width)
         prior = jnp.where(
             known, (width - jnp.where(known, self.interval_width, 0.0)) / self.interval_sigma, 0.0
         )
-        return jnp.concatenate([out.residuals, prior[None]]), out, sim
+        return jnp.concatenate([out.residuals, prior[None]]), out
 
     def simulated_features(self, u: Array) -> Features:
         p = to_physical(u, self.bounds, self.rpm)
@@ -303,6 +309,13 @@ class _Problem(eqx.Module):
         return features(sim.signal[: self.n_samples], self.fs, p.rpm, self.geometry, self.spec)
 
 
+class _Simulation(eqx.Module):
+    """The simulated features at u and their forward-mode Jacobian (trailing axis: u)."""
+
+    features: Features
+    jacobian: Features
+
+
 class _Evaluation(eqx.Module):
     jacobian: Array
     residuals: Array
@@ -312,21 +325,48 @@ class _Evaluation(eqx.Module):
 
 
 @eqx.filter_jit
-def _evaluate(u: Array, problem: _Problem, recorded: Features) -> _Evaluation:
-    """Residuals, their forward-mode Jacobian, and the simulated features at u."""
+def _simulate(u: Array, problem: _Problem) -> _Simulation:
+    """The expensive part of an evaluation: the solver run, differentiated in forward mode."""
 
-    def residual_vector(u):
-        r, out, sim = problem.residuals(u, recorded)
-        return r, (r, out, sim)
+    def twice(v):
+        sim = problem.simulated_features(v)
+        return sim, sim
 
-    jac, (r, out, sim) = jax.jacfwd(residual_vector, has_aux=True)(u)
-    return _Evaluation(jac, r, out.gain, out.noise, sim)
+    jac, sim = jax.jacfwd(twice, has_aux=True)(u)
+    return _Simulation(sim, jac)
+
+
+@eqx.filter_jit
+def _evaluate(
+    u: Array, simulation: _Simulation, problem: _Problem, recorded: Features, reference: Features
+) -> _Evaluation:
+    """Residuals at u and their Jacobian, from a simulation at u: cheap, so the errors'
+    reference can change without running the solver again."""
+    sim = simulation.features
+    r, out = problem.residuals(u, sim, recorded, reference)
+    # dr/du = the prior's direct dependence + dr/dfeatures . dfeatures/du.
+    direct = jax.jacfwd(lambda v: problem.residuals(v, sim, recorded, reference)[0])(u)
+    _, along = jax.linearize(lambda f: problem.residuals(u, f, recorded, reference)[0], sim)
+    through = jax.vmap(along, in_axes=-1, out_axes=-1)(simulation.jacobian)
+    return _Evaluation(direct + through, r, out.gain, out.noise, sim)
+
+
+def _reference(recorded: Features, ev: _Evaluation) -> Features:
+    """The recorded features as the model predicts them at ev (see `loss.expected_features`)."""
+    fit = Residuals(residuals=ev.residuals, gain=ev.gain, noise=ev.noise)
+    return expected_features(recorded, ev.simulated, fit)
 
 
 @eqx.filter_jit
 def _start_losses(starts: Array, problem: _Problem, recorded: Features) -> Array:
-    """The loss at each row of `starts`: one vmapped batch of simulations."""
-    return jax.vmap(lambda u: jnp.sum(problem.residuals(u, recorded)[0] ** 2))(starts)
+    """The loss at each row of `starts` (errors at the recorded values): one vmapped batch of
+    simulations."""
+
+    def loss(u):
+        sim = problem.simulated_features(u)
+        return jnp.sum(problem.residuals(u, sim, recorded, recorded)[0] ** 2)
+
+    return jax.vmap(loss)(starts)
 
 
 _recording_features = eqx.filter_jit(recording_features)
@@ -372,10 +412,13 @@ def identify(
         signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec
     )
 
-    def evaluate(u) -> tuple[_Evaluation, float]:
-        ev = _evaluate(jnp.asarray(u), problem, recorded)
+    def evaluate(u, reference, simulation=None) -> tuple[_Simulation, _Evaluation, float]:
+        u = jnp.asarray(u)
+        if simulation is None:
+            simulation = _simulate(u, problem)
+        ev = _evaluate(u, simulation, problem, recorded, reference)
         loss = float(jnp.sum(ev.residuals**2))
-        return ev, loss if math.isfinite(loss) else math.inf
+        return simulation, ev, loss if math.isfinite(loss) else math.inf
 
     starts = _starts(options, bounds, rpm)
     if starts.shape[0] > 1:
@@ -383,7 +426,11 @@ def identify(
         u = starts[int(np.argmin(np.where(np.isfinite(start_losses), start_losses, np.inf)))]
     else:
         u = starts[0]
-    ev, loss = evaluate(u)
+    # Errors at the model's prediction (`loss.expected_features`), renewed at every accepted step:
+    # iteratively reweighted least squares. The first pass only fits the gain to predict.
+    simulation, ev, _ = evaluate(u, recorded)
+    reference = _reference(recorded, ev)
+    _, ev, loss = evaluate(u, reference, simulation)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     if progress is not None:
         progress(0, loss)
@@ -404,7 +451,7 @@ def identify(
         else:
             updates, new_state = optimiser.update(jnp.asarray(2.0 * J.T @ r), opt_state, u)
         trial = np.asarray(optax.apply_updates(jnp.asarray(u), updates))
-        new_ev, new_loss = evaluate(trial)
+        simulation, new_ev, new_loss = evaluate(trial, reference)
         step = float(np.linalg.norm(np.asarray(updates)))
         if options.method == "lm" and not (new_loss < loss):
             damping *= 4.0  # reject: a shorter, more gradient-like step next time
@@ -413,8 +460,11 @@ def identify(
                 converged = step < options.step_tol
                 break
         else:
+            # Both losses with the same errors; then the errors move to the new prediction.
             decrease = (loss - new_loss) / max(loss, 1e-300)
-            u, ev, loss, opt_state = trial, new_ev, new_loss, new_state
+            u, opt_state = trial, new_state
+            reference = _reference(recorded, new_ev)
+            _, ev, loss = evaluate(u, reference, simulation)
             J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
             damping = max(damping / 3.0, 1e-6)
             history.append(loss)
@@ -509,7 +559,10 @@ def linearised_estimate(
         signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec
     )
     u = to_unconstrained(width, depth, bounds, rpm, rpm)
-    ev = _evaluate(u, problem, recorded)
+    simulation = _simulate(u, problem)
+    # Errors at the model's prediction at u, as `identify` takes them.
+    reference = _reference(recorded, _evaluate(u, simulation, problem, recorded, recorded))
+    ev = _evaluate(u, simulation, problem, recorded, reference)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     step = np.linalg.lstsq(J, -r, rcond=None)[0]
     return to_physical(jnp.asarray(np.asarray(u) + step), bounds, rpm)

@@ -7,16 +7,26 @@ local floor). Both are solved in closed form (weighted linear least squares, re-
 b = 0 when the noise level would come out negative), so the loss depends only on the
 *shape* of the simulated features, never on the sensor's scale or units.
 
-Each residual is divided by its expected error: the recording's own standard error of that
-feature (from its noise, `Features.*_sigma`) combined with a relative model tolerance (2 %)
+Each residual is divided by its expected error: the standard error of that feature (from
+the recording's noise, `Features.*_sigma`) combined with a relative model tolerance (2 %)
 and a floor of 0.1 % of its group's mean, so a feature buried in sensor noise stops pulling
 the fit. Each group (bands, raw lines, envelope lines) carries a weight shared equally by
 its entries.
+
+The errors that grow with the feature's value (a band's, a line's, the tolerance) are taken
+at a `reference`: by default the recorded values themselves, but then a feature that noise
+pushed down is weighted up, and one pushed up is weighted down, which biases the fit
+(measured: 4 s inner-race recordings, 3-20 dB, d_r +5.0 % on average over 72 noise draws).
+`identify` passes the model's prediction at its current estimate instead (`expected_features`:
+iteratively reweighted least squares, whose estimating equation has zero mean at the truth;
+the same draws: +0.6 %). The reference is data, never differentiated: differentiating
+errors that depend on the parameters would bias the fit toward larger predictions.
 """
 
 from __future__ import annotations
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -46,17 +56,25 @@ class Residuals(eqx.Module):
         return jnp.sum(self.residuals**2)
 
 
-def residuals(recorded: Features, simulated: Features, weights: LossWeights) -> Residuals:
-    """Residuals of `recorded` against the best gain-and-noise fit of `simulated`."""
-    groups = zip(recorded.fitted(), recorded.sigmas(), simulated.fitted(), strict=True)
+def residuals(
+    recorded: Features,
+    simulated: Features,
+    weights: LossWeights,
+    reference: Features | None = None,
+) -> Residuals:
+    """Residuals of `recorded` against the best gain-and-noise fit of `simulated`, with the
+    expected errors taken at `reference` (default: `recorded`; see `expected_features`)."""
+    reference = recorded if reference is None else jax.lax.stop_gradient(reference)
+    groups = zip(recorded.fitted(), simulated.fitted(), strict=True)
+    at = zip(reference.fitted(), reference.sigmas(), strict=True)
     group_w = (weights.bands, weights.raw_lines, weights.envelope_lines)
     rec, sim, noise_sig, scale = [], [], [], []
-    for i, ((r, sigma, s), w) in enumerate(zip(groups, group_w, strict=True)):
+    for i, ((r, s), (value, sigma), w) in enumerate(zip(groups, at, group_w, strict=True)):
         rec.append(r)
         sim.append(s)
         noise_sig.append(jnp.ones_like(r) if i == 0 else jnp.zeros_like(r))
         floor = FLOOR * jnp.mean(jnp.abs(r))
-        error = jnp.sqrt(sigma**2 + (MODEL_TOLERANCE * r) ** 2 + floor**2)
+        error = jnp.sqrt(sigma**2 + (MODEL_TOLERANCE * value) ** 2 + floor**2)
         scale.append(jnp.sqrt(w / r.shape[0]) / error)
     rec, sim = jnp.concatenate(rec), jnp.concatenate(sim)
     noise_sig, scale = jnp.concatenate(noise_sig), jnp.concatenate(scale)
@@ -75,3 +93,28 @@ def residuals(recorded: Features, simulated: Features, weights: LossWeights) -> 
     noise = jnp.where(two, b2, 0.0)
     res = wr - gain * ws - noise * wn
     return Residuals(residuals=res, gain=gain, noise=noise)
+
+
+def expected_features(recorded: Features, simulated: Features, fit: Residuals) -> Features:
+    """The recorded features as the model predicts them (`fit.gain * simulated`, plus
+    `fit.noise` in the bands), with the standard errors a recording would have there.
+
+    A band's relative error (set by its bin count, or its scatter over windows) is kept; a
+    raw line's noise floor is recovered from its recorded height and error (error = h floor
+    + floor^2 / 2, power = h^2 / 2) and put under the predicted height; an envelope line's
+    error is its floor, which does not grow with the line, and is kept.
+    """
+    bands = fit.gain * simulated.bands + fit.noise
+    raw = jnp.maximum(fit.gain * simulated.raw_lines, 0.0)
+    envelope = fit.gain * simulated.envelope_lines
+    relative = recorded.bands_sigma / jnp.where(recorded.bands > 0, recorded.bands, 1.0)
+    height = jnp.sqrt(2.0 * jnp.maximum(recorded.raw_lines, 0.0))
+    # The positive root of floor^2 / 2 + h floor = error (written to stay exact when h >> floor).
+    root = height + jnp.sqrt(height**2 + 2.0 * recorded.raw_lines_sigma)
+    floor = 2.0 * recorded.raw_lines_sigma / jnp.maximum(root, jnp.finfo(root.dtype).tiny)
+    raw_sigma = jnp.sqrt(2.0 * raw) * floor + 0.5 * floor**2
+    return eqx.tree_at(
+        lambda f: (f.bands, f.raw_lines, f.envelope_lines, f.bands_sigma, f.raw_lines_sigma),
+        recorded,
+        (bands, raw, envelope, relative * bands, raw_sigma),
+    )
