@@ -45,7 +45,14 @@ from _study import finite_or_none, machine  # sibling module (identify/ is not a
 import bearing_jax as bj
 from bearing_jax.data import CWRU_CATALOG, load_recording
 from bearing_jax.diagnose import diagnose
-from bearing_jax.identify import Bounds, IdentifyOptions, LossWeights, identify, residuals
+from bearing_jax.identify import (
+    Bounds,
+    IdentifyOptions,
+    LossWeights,
+    expected_features,
+    identify,
+    residuals,
+)
 from bearing_jax.identify.interval import entry_exit_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -166,7 +173,9 @@ def fit_record(
         return {**out, "error": f"{type(error).__name__}: {error}"}
     drop = float(bj.max_drop(fit.width, bj.bearing("6205").ball_diameter))
     # Which feature group carries the misfit: the residuals are bands, raw lines, envelope lines.
-    res = np.asarray(residuals(fit.recorded, fit.simulated, LossWeights()).residuals)
+    # With the errors at the fitted prediction, as the fit takes them.
+    reference = expected_features(fit.recorded, fit.simulated, fit.gain, fit.noise)
+    res = np.asarray(residuals(fit.recorded, fit.simulated, LossWeights(), reference).residuals)
     sizes = [len(g) for g in fit.recorded.fitted()]
     parts = np.split(res, np.cumsum(sizes)[:-1])
     split = {k: float(np.sum(v**2)) for k, v in zip(GROUPS, parts, strict=True)}

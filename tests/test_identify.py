@@ -162,7 +162,7 @@ def test_errors_at_the_prediction_remove_the_self_weighting_bias(model_features)
             lambda f: (f.bands, f.bands_sigma), model_features, (bands, relative * bands)
         )
         first = residuals(rec, model_features, weights)
-        reference = expected_features(rec, model_features, first)
+        reference = expected_features(rec, model_features, first.gain, first.noise)
         return first.gain, residuals(rec, model_features, weights, reference).gain
 
     rng = np.random.default_rng(0)

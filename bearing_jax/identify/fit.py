@@ -353,8 +353,7 @@ def _evaluate(
 
 def _reference(recorded: Features, ev: _Evaluation) -> Features:
     """The recorded features as the model predicts them at ev (see `loss.expected_features`)."""
-    fit = Residuals(residuals=ev.residuals, gain=ev.gain, noise=ev.noise)
-    return expected_features(recorded, ev.simulated, fit)
+    return expected_features(recorded, ev.simulated, ev.gain, ev.noise)
 
 
 @eqx.filter_jit

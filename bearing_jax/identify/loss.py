@@ -13,14 +13,17 @@ and a floor of 0.1 % of its group's mean, so a feature buried in sensor noise st
 the fit. Each group (bands, raw lines, envelope lines) carries a weight shared equally by
 its entries.
 
-The errors that grow with the feature's value (a band's, a line's, the tolerance) are taken
-at a `reference`: by default the recorded values themselves, but then a feature that noise
-pushed down is weighted up, and one pushed up is weighted down, which biases the fit
-(measured: 4 s inner-race recordings, 3-20 dB, d_r +5.0 % on average over 72 noise draws).
-`identify` passes the model's prediction at its current estimate instead (`expected_features`:
-iteratively reweighted least squares, whose estimating equation has zero mean at the truth;
-the same draws: +0.6 %). The reference is data, never differentiated: differentiating
-errors that depend on the parameters would bias the fit toward larger predictions.
+The noise errors (a band's, which grows with the band; a line's, which grows with the line's
+height) are taken at a `reference`: by default the recorded values themselves, but then a
+feature that noise pushed down is weighted up, and one pushed up is weighted down, which
+biases the fit (measured: 4 s inner-race recordings, 3-20 dB, d_r +5.0 % on average over 72
+noise draws). `identify` passes the model's prediction at its current estimate instead
+(`expected_features`: iteratively reweighted least squares, whose estimating equation has
+zero mean at the truth; the same draws: +0.7 %). The reference is data, never
+differentiated: differentiating errors that depend on the parameters would bias the fit
+toward larger predictions. The model tolerance stays at the recorded value (taking it at
+the prediction too changed nothing on those draws, +0.6 %, but on real records, which the
+model misses by factors, it weighted a feature up the more the model missed it).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import Array
+from jax.typing import ArrayLike
 
 from .features import Features
 
@@ -66,15 +70,17 @@ def residuals(
     expected errors taken at `reference` (default: `recorded`; see `expected_features`)."""
     reference = recorded if reference is None else jax.lax.stop_gradient(reference)
     groups = zip(recorded.fitted(), simulated.fitted(), strict=True)
-    at = zip(reference.fitted(), reference.sigmas(), strict=True)
     group_w = (weights.bands, weights.raw_lines, weights.envelope_lines)
     rec, sim, noise_sig, scale = [], [], [], []
-    for i, ((r, s), (value, sigma), w) in enumerate(zip(groups, at, group_w, strict=True)):
+    for i, ((r, s), sigma, w) in enumerate(zip(groups, reference.sigmas(), group_w, strict=True)):
         rec.append(r)
         sim.append(s)
         noise_sig.append(jnp.ones_like(r) if i == 0 else jnp.zeros_like(r))
         floor = FLOOR * jnp.mean(jnp.abs(r))
-        error = jnp.sqrt(sigma**2 + (MODEL_TOLERANCE * value) ** 2 + floor**2)
+        # The tolerance at the recorded value, not the reference's (module docstring): taken
+        # at the prediction, CWRU record 234's start loss was 1.5e6, and 2 of 12 CWRU fits
+        # did not converge.
+        error = jnp.sqrt(sigma**2 + (MODEL_TOLERANCE * r) ** 2 + floor**2)
         scale.append(jnp.sqrt(w / r.shape[0]) / error)
     rec, sim = jnp.concatenate(rec), jnp.concatenate(sim)
     noise_sig, scale = jnp.concatenate(noise_sig), jnp.concatenate(scale)
@@ -95,18 +101,21 @@ def residuals(
     return Residuals(residuals=res, gain=gain, noise=noise)
 
 
-def expected_features(recorded: Features, simulated: Features, fit: Residuals) -> Features:
-    """The recorded features as the model predicts them (`fit.gain * simulated`, plus
-    `fit.noise` in the bands), with the standard errors a recording would have there.
+def expected_features(
+    recorded: Features, simulated: Features, gain: ArrayLike, noise: ArrayLike
+) -> Features:
+    """The recorded features as the model predicts them (`gain * simulated`, plus `noise` in
+    the bands: the `Residuals.gain` and `.noise` of a fit), with the standard errors a
+    recording would have there.
 
     A band's relative error (set by its bin count, or its scatter over windows) is kept; a
     raw line's noise floor is recovered from its recorded height and error (error = h floor
     + floor^2 / 2, power = h^2 / 2) and put under the predicted height; an envelope line's
     error is its floor, which does not grow with the line, and is kept.
     """
-    bands = fit.gain * simulated.bands + fit.noise
-    raw = jnp.maximum(fit.gain * simulated.raw_lines, 0.0)
-    envelope = fit.gain * simulated.envelope_lines
+    bands = gain * simulated.bands + noise
+    raw = jnp.maximum(gain * simulated.raw_lines, 0.0)
+    envelope = gain * simulated.envelope_lines
     relative = recorded.bands_sigma / jnp.where(recorded.bands > 0, recorded.bands, 1.0)
     height = jnp.sqrt(2.0 * jnp.maximum(recorded.raw_lines, 0.0))
     # The positive root of floor^2 / 2 + h floor = error (written to stay exact when h >> floor).
