@@ -5,10 +5,10 @@ the Jacobian by forward-mode differentiation through the RK4 solver (two or thre
 parameters: forward mode costs a few forward runs and no tape). The damped Gauss-Newton
 direction goes through an optax chain that clips it to a trust radius in the unconstrained
 parameters and scales it by a step schedule; a step that does not lower the loss is
-rejected and the damping raised, one that does lowers it. The residuals' expected errors
-are taken at the model's prediction and renewed after every accepted step (iteratively
-reweighted least squares, `loss.expected_features`): errors taken at the recorded values biased d_r
-(measured in loss.py's docstring). Gradient descent proper
+rejected and the damping raised, one that does lowers it. The residuals' noise errors are
+taken at the model's prediction and renewed after every accepted step (iteratively
+reweighted least squares, `loss.expected_features`): taken at the recorded values, they
+biased d_r (measured in loss.py's docstring). Gradient descent proper
 (`method="adam"`: optax Adam with a cosine schedule and global-norm clipping on the exact
 gradient 2 J^T r) is available for comparison; it needs several times more iterations.
 
@@ -212,8 +212,8 @@ class Identification(eqx.Module):
                 f"d_r is determined to +-{100 * self.depth_std / self.depth:.0f} % only: it rests"
                 " on the weakest raw-spectrum lines, which sensor noise buries; a longer"
                 " recording sharpens it (measured on synthetic recordings at 10 and 3 dB: 16 s"
-                " instead of 4 s cut the median d_r error from 50 % to 11 % for an outer-race"
-                " and from 10 % to 2 % for an inner-race defect)"
+                " instead of 4 s cut the median d_r error from 49 % to 9 % for an outer-race"
+                " and from 9 % to 2 % for an inner-race defect)"
             )
         return out
 
@@ -425,8 +425,9 @@ def identify(
         u = starts[int(np.argmin(np.where(np.isfinite(start_losses), start_losses, np.inf)))]
     else:
         u = starts[0]
-    # Errors at the model's prediction (`loss.expected_features`), renewed at every accepted step:
-    # iteratively reweighted least squares. The first pass only fits the gain to predict.
+    # Noise errors at the model's prediction (`loss.expected_features`), renewed at every
+    # accepted step: iteratively reweighted least squares. The first pass only fits the gain
+    # that the prediction needs.
     simulation, ev, _ = evaluate(u, recorded)
     reference = _reference(recorded, ev)
     _, ev, loss = evaluate(u, reference, simulation)
@@ -559,7 +560,7 @@ def linearised_estimate(
     )
     u = to_unconstrained(width, depth, bounds, rpm, rpm)
     simulation = _simulate(u, problem)
-    # Errors at the model's prediction at u, as `identify` takes them.
+    # Noise errors at the model's prediction at u, as `identify` takes them.
     reference = _reference(recorded, _evaluate(u, simulation, problem, recorded, recorded))
     ev = _evaluate(u, simulation, problem, recorded, reference)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
