@@ -451,7 +451,7 @@ def identify(
         else:
             updates, new_state = optimiser.update(jnp.asarray(2.0 * J.T @ r), opt_state, u)
         trial = np.asarray(optax.apply_updates(jnp.asarray(u), updates))
-        simulation, new_ev, new_loss = evaluate(trial, reference)
+        trial_simulation, new_ev, new_loss = evaluate(trial, reference)
         step = float(np.linalg.norm(np.asarray(updates)))
         if options.method == "lm" and not (new_loss < loss):
             damping *= 4.0  # reject: a shorter, more gradient-like step next time
@@ -464,7 +464,7 @@ def identify(
             decrease = (loss - new_loss) / max(loss, 1e-300)
             u, opt_state = trial, new_state
             reference = _reference(recorded, new_ev)
-            _, ev, loss = evaluate(u, reference, simulation)
+            _, ev, loss = evaluate(u, reference, trial_simulation)
             J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
             damping = max(damping / 3.0, 1e-6)
             history.append(loss)
