@@ -299,6 +299,25 @@ def test_cli_npz_table_plot_and_errors(tmp_path, capsys):
     assert err.out == "" and err.err.count("bearing-jax: error:") == 3
 
 
+def test_cli_reads_the_faulty_bearings_end_of_a_fan_end_record(tmp_path, capsys):
+    # CWRU record 278 is a fan-end inner-race fault: its drive-end sensor sits at the healthy
+    # bearing, so by default the fan-end channel is read (here the impacts are on FE only).
+    import scipy.io
+
+    fan = impacts(FREQS["bpfi"], modulation_hz=FREQS["fr"], duration=2.0)
+    drive = 0.05 * np.random.default_rng(0).standard_normal(fan.size)
+    path = tmp_path / "278.mat"
+    scipy.io.savemat(path, {"X278_DE_time": drive[:, None], "X278_FE_time": fan[:, None]})
+    argv = ["diagnose", str(path), "--rpm", str(RPM), "--bearing", "6205"]
+    assert cli(argv) == 0
+    out, err = capsys.readouterr()
+    assert "channel FE" in out and "inner-race fault" in out
+    assert "fan-end bearing" in err
+    assert cli([*argv, "--channel", "DE"]) == 0
+    out, err = capsys.readouterr()
+    assert "channel DE" in out and "no bearing fault found" in out and "fan-end" not in err
+
+
 # ---------------------------------------------------------------------------------------------
 # Simulated bearings
 # ---------------------------------------------------------------------------------------------

@@ -274,6 +274,51 @@ def test_cli_identify_bad_input_exits_2(tmp_path, capsys, recording):
     assert main(["identify", str(short), "--fault", "ball"]) == 2
 
 
+def test_cli_identify_follows_the_cwru_catalog(tmp_path, capsys, recording):
+    # Before any fitting: a record the catalog lists as a ball fault or a healthy bearing is
+    # refused for a race fit, and one of the NTN bearing (no preset geometry) needs --bearing.
+    import scipy.io
+
+    def record(number: int) -> str:
+        path = tmp_path / f"{number}.mat"
+        scipy.io.savemat(
+            path, {f"X{number:03d}_DE_time": recording[:, None], f"X{number:03d}RPM": RPM}
+        )
+        return str(path)
+
+    for number, fault, said in ((118, "inner", "a ball fault"), (97, "outer", "a healthy")):
+        assert main(["identify", record(number), "--fault", fault]) == 2
+        err = capsys.readouterr().err
+        assert said in err and "--force" in err and "Traceback" not in err
+    assert main(["identify", record(3001), "--fault", "inner"]) == 2
+    err = capsys.readouterr().err
+    assert "'NTN'" in err and "--bearing" in err
+
+
+def test_cli_identify_warns_of_an_outer_race_defect_outside_the_load_zone(capsys):
+    # The model's bearing carries gravity only, so a ball touches no defect at 3 or 12 o'clock
+    # (measured, 0.178 mm at 1750 rpm: signal rms 0.017 there, the healthy bearing's, against
+    # 0.41 at 6 o'clock): a CWRU @3 or @12 record is fitted as a 6 o'clock defect, with a warning.
+    import argparse
+
+    from bearing_jax.cli.identify import _check_catalog
+
+    x = {}
+    for angle in (1.5 * np.pi, 0.0, 0.5 * np.pi):
+        defect = bj.OuterRaceDefect(width=0.178e-3, depth=1e-6, angle=angle, profile="ball")
+        x[angle] = float(np.std(bj.simulate(defect, rpm=RPM, duration=0.2, fs=FS).signal))
+    healthy = float(np.std(bj.simulate(None, rpm=RPM, duration=0.2, fs=FS).signal))
+    assert x[1.5 * np.pi] > 10 * healthy
+    assert x[0.0] == pytest.approx(healthy, rel=0.05)
+    assert x[0.5 * np.pi] == pytest.approx(healthy, rel=0.05)
+
+    args = argparse.Namespace(file="144.mat", fault="outer", force=False)
+    _check_catalog(args, {"fault": "outer", "location": "3"})
+    assert "3 o'clock" in capsys.readouterr().err
+    _check_catalog(args, {"fault": "outer", "location": "6"})
+    assert capsys.readouterr().err == ""
+
+
 def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
     path = tmp_path / "outer.npz"
     np.savez(path, signal=recording, fs=FS, rpm=RPM)

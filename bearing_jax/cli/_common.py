@@ -113,6 +113,41 @@ def check_output_file(option: str, path: str | os.PathLike) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------
+# Recordings and the CWRU catalog
+# ---------------------------------------------------------------------------------------------
+
+
+def load_fault_channel(path, channel: str | None, fs: float | None, rpm: float | None, *, quiet):
+    """Load `channel` of a recording (`bearing_jax.data.load_recording`); by default the sensor
+    at the faulty bearing: DE, or FE for a CWRU fan-end fault record, whose DE sensor sits at
+    the healthy drive-end bearing."""
+    from ..data import load_recording
+
+    recording = load_recording(path, channel=channel or "DE", fs=fs, rpm=rpm)
+    if channel is None and recording.info.get("fault_end") == "fan":
+        note(
+            "note: the CWRU catalog puts this record's fault in the fan-end bearing: reading its"
+            " FE channel (--channel to choose)",
+            quiet=quiet,
+        )
+        recording = load_recording(path, channel="FE", fs=fs, rpm=rpm)
+    return recording
+
+
+def catalog_bearing(bearing: str | None, recording) -> tuple[str, str | None]:
+    """The geometry preset to use: `bearing` if given, else the CWRU catalog's for the record,
+    else 6205; second, the catalog's bearing where it has no preset (else None)."""
+    from ..geometry import BEARINGS
+
+    if bearing is not None:
+        return bearing, None
+    catalog = recording.info.get("bearing")
+    if catalog is None or catalog in BEARINGS:
+        return catalog or "6205", None
+    return "6205", catalog
+
+
+# ---------------------------------------------------------------------------------------------
 # Output
 # ---------------------------------------------------------------------------------------------
 

@@ -14,8 +14,10 @@ import argparse
 from ..geometry import BEARINGS
 from ._common import (
     UsageError,
+    catalog_bearing,
     check_output_file,
     check_positive,
+    load_fault_channel,
     note,
     print_json,
     run_guarded,
@@ -61,7 +63,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--channel",
         choices=CHANNELS,
         type=str.upper,
-        help="CWRU channel: DE drive end (default), FE fan end, BA base",
+        help="CWRU channel: DE drive end, FE fan end, BA base (default: the faulty bearing's end)",
     )
     p.add_argument(
         "--rpm-tolerance",
@@ -87,19 +89,7 @@ def run(args: argparse.Namespace) -> int:
     return run_guarded(_run, args)
 
 
-def _bearing(args, recording) -> str:
-    if args.bearing is not None:
-        return args.bearing
-    catalog = recording.info.get("bearing") if recording.info else None
-    if catalog in BEARINGS:
-        return catalog
-    if catalog is not None:
-        note(f"note: the catalog's bearing {catalog!r} has no preset; using 6205 (--bearing)")
-    return "6205"
-
-
 def _run(args: argparse.Namespace) -> int:
-    from ..data import load_recording
     from ..diagnose import diagnose_recording
 
     if args.rpm is not None:
@@ -107,10 +97,12 @@ def _run(args: argparse.Namespace) -> int:
     if args.fs is not None:
         check_positive("--fs", args.fs)
     plot_path = check_output_file("--plot", args.plot) if args.plot else None
-    recording = load_recording(args.file, channel=args.channel or "DE", fs=args.fs, rpm=args.rpm)
+    recording = load_fault_channel(args.file, args.channel, args.fs, args.rpm, quiet=False)
     if recording.rpm is None:
         raise UsageError(f"{args.file}: the file stores no shaft speed: pass --rpm (rev/min)")
-    bearing = _bearing(args, recording)
+    bearing, unknown = catalog_bearing(args.bearing, recording)
+    if unknown is not None:
+        note(f"note: the catalog's bearing {unknown!r} has no preset; using 6205 (--bearing)")
     diagnosis = diagnose_recording(
         recording,
         bearing=bearing,

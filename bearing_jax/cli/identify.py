@@ -1,8 +1,9 @@
 """`bearing-jax identify`: estimate a race defect's width and extra clearance from a recording.
 
-Reads every format `bearing_jax.data.load_recording` reads, checks that the diagnosis does
-not contradict the fault asked for, fits with `bearing_jax.identify.identify` (a progress
-line per iteration on stderr), and prints a summary or, with `--json`, exactly
+Reads every format `bearing_jax.data.load_recording` reads, checks that neither the CWRU
+catalog (for a `.mat` record) nor the diagnosis contradicts the fault asked for, fits with
+`bearing_jax.identify.identify` (a progress line per iteration on stderr), and prints a
+summary or, with `--json`, exactly
 `{width_mm, depth_um, width_std_mm, depth_std_um, rpm, loss, converged, iterations, seconds}`.
 Also reports on stderr the model-free entry-exit interval (`identify.interval`) as a check.
 Exit codes: 0 converged, 1 the fit did not converge (the JSON still says so), 2 bad input.
@@ -16,8 +17,10 @@ from ..geometry import BEARINGS
 from ._common import (
     ProgressBar,
     UsageError,
+    catalog_bearing,
     check_output_file,
     check_positive,
+    load_fault_channel,
     note,
     print_json,
 )
@@ -36,8 +39,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--fault", choices=("outer", "inner"), required=True)
     p.add_argument("--rpm", type=float, help="shaft speed (rev/min); default: from the file")
     p.add_argument("--fs", type=float, help="sample rate (Hz); needed for .csv/.txt")
-    p.add_argument("--bearing", choices=sorted(BEARINGS), default=None, help="default 6205")
-    p.add_argument("--channel", default="DE", help="CWRU channel DE, FE or BA (default DE)")
+    p.add_argument(
+        "--bearing",
+        choices=sorted(BEARINGS),
+        default=None,
+        help="geometry preset; default: the CWRU catalog's for the record, else 6205",
+    )
+    p.add_argument(
+        "--channel",
+        default=None,
+        help="CWRU channel DE, FE or BA (default: the faulty bearing's end, DE or FE)",
+    )
     p.add_argument(
         "--profile",
         choices=("flat", "ball"),
@@ -54,8 +66,37 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+_CATALOG_FAULT = {
+    "none": "a healthy bearing",
+    "ball": "a ball fault",
+    "inner": "an inner-race fault",
+    "outer": "an outer-race fault",
+}
+
+
+def _check_catalog(args: argparse.Namespace, info: dict) -> None:
+    """Refuse a fault the CWRU catalog contradicts; warn where the model cannot follow it."""
+    fault = info.get("fault")
+    if fault is not None and fault != args.fault and not args.force:
+        raise UsageError(
+            f"the CWRU catalog lists {args.file} as {_CATALOG_FAULT.get(fault, fault)}, not"
+            f" an {args.fault}-race fault: fitting would size the wrong defect (pass --force"
+            " to fit anyway)"
+        )
+    location = info.get("location")
+    if args.fault == "outer" and location not in (None, "6"):
+        # Measured (6205, 1750 rpm, 0.178 mm, 12 kHz): a 6 o'clock defect gives an rms of
+        # 0.41, one at 3 or 12 o'clock 0.017, the healthy bearing's own (no ball touches it).
+        note(
+            f"warning: the CWRU catalog puts this outer-race defect at {location} o'clock,"
+            " outside the load zone of the model's gravity-loaded bearing, where no ball would"
+            " touch it; it is fitted as a defect at 6 o'clock, so read the width as a rough"
+            " size and d_r as not comparable",
+            quiet=False,
+        )
+
+
 def run(args: argparse.Namespace) -> int:
-    from ..data import load_recording
     from ..identify import IdentifyOptions, identify
 
     if args.fs is not None:
@@ -67,13 +108,18 @@ def run(args: argparse.Namespace) -> int:
     if args.max_iterations < 1:
         raise UsageError(f"--max-iterations must be at least 1, got {args.max_iterations}")
     plot = check_output_file("--plot", args.plot) if args.plot else None
-    recording = load_recording(args.file, channel=args.channel, fs=args.fs, rpm=args.rpm)
+    recording = load_fault_channel(args.file, args.channel, args.fs, args.rpm, quiet=args.quiet)
     rpm = args.rpm if args.rpm is not None else recording.rpm
     if rpm is None:
         raise UsageError(f"{args.file} stores no shaft speed: pass --rpm")
-    bearing_name = args.bearing or recording.info.get("bearing") or "6205"
-    if bearing_name not in BEARINGS:
-        bearing_name = "6205"
+    bearing_name, unknown = catalog_bearing(args.bearing, recording)
+    if unknown is not None:
+        # The fault frequencies, the contact and the width's angle all follow the geometry.
+        raise UsageError(
+            f"the CWRU catalog's bearing for {args.file} is {unknown!r}, whose geometry has no"
+            f" preset: pass --bearing ({', '.join(sorted(BEARINGS))}) to fit with one anyway"
+        )
+    _check_catalog(args, recording.info)
 
     if not args.force:
         from ..diagnose import diagnose
