@@ -345,6 +345,22 @@ def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
     assert png.stat().st_size > 10_000
 
 
+def test_cli_identify_sizes_real_cwru_inner_race_records_in_order(cwru_dir, capsys):
+    # A CWRU catalog record is fitted with the rig model (ball profile, 3.5 kHz resonator,
+    # entry-exit interval prior). Measured: 209 (0.021" = 0.533 mm) 0.536 mm; 105 (0.007" =
+    # 0.178 mm, 12 kHz, where the interval is unresolved and the rig's transfer path decides
+    # the width) comes out too wide, but below 209.
+    widths = {}
+    for record in (105, 209):
+        code = main(["identify", str(cwru_dir / f"{record}.mat"), "--fault", "inner", "--json"])
+        out, err = capsys.readouterr()
+        assert code in (0, 1) and "rig model" in err
+        widths[record] = json.loads(out)["width_mm"]
+        if record == 209:
+            assert code == 0 and abs(widths[209] / 0.5334 - 1) < 0.3
+    assert widths[105] < widths[209]
+
+
 def test_inner_race_window_matches_at_the_truth_in_whole_or_fractional_turns():
     # The inner race's impacts are modulated once per shaft turn, so a window's features could
     # depend on the shaft phase it starts at unless it spans whole turns. Read with a raw-line
@@ -364,6 +380,25 @@ def test_inner_race_window_matches_at_the_truth_in_whole_or_fractional_turns():
     )
     assert whole.loss < 0.02
     assert fractional.loss < 0.02
+
+
+def test_inner_race_window_resolves_the_sidebands_of_a_6203():
+    # The 6203's BPFI is 4.947 fr, so each harmonic's -5 fr sideband of the next lies 0.053 fr
+    # (1.6 Hz) from it: a 15-turn window blends them at a phase the recording's windows do
+    # not share (measured loss at the truth 4.3 from 2 s); 38 turns resolve them.
+    rpm, width, depth = 1797.0, 0.40e-3, 3e-6
+    x = bj.simulate(
+        bj.InnerRaceDefect(width, depth), rpm=rpm, duration=2.0, fs=FS, bearing_name="6203"
+    ).signal
+    turns = IdentifyOptions().window_seconds("inner", rpm, "6203") * rpm / 60.0
+    assert turns == pytest.approx(38.0, rel=1e-12)
+    assert IdentifyOptions().window_seconds("inner", rpm) * rpm / 60.0 == pytest.approx(15.0)
+    at_truth = dict(start=(width, depth), n_starts=1, max_iterations=0)
+    kw = dict(fault="inner", bearing_name="6203")
+    resolved = identify(np.asarray(x), FS, rpm, options=IdentifyOptions(**at_truth), **kw)
+    blended = IdentifyOptions(sim_duration=15 * 60.0 / rpm, **at_truth)
+    assert resolved.loss < 0.05
+    assert identify(np.asarray(x), FS, rpm, options=blended, **kw).loss > 1.0
 
 
 def test_inner_race_raw_lines_read_as_the_model_window_reads_them(monkeypatch):

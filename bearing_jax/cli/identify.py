@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 
 from ..geometry import BEARINGS
+from ..model import ModelParameters, Resonator
 from ._common import (
     ProgressBar,
     UsageError,
@@ -51,10 +52,23 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="CWRU channel DE, FE or BA (default: the faulty bearing's end, DE or FE)",
     )
     p.add_argument(
+        "--model",
+        choices=("auto", *MODELS),
+        default="auto",
+        help=(
+            "simulator: the paper's flat defect, as `bearing-jax simulate` makes recordings; "
+            "rig: for a real test rig, the ball's effective drop, a 3.5 kHz housing resonator "
+            "and the model-free entry-exit interval as one residual (the variant "
+            "identify/cwru_sizes.py measured best on CWRU); default auto: rig for a CWRU "
+            "catalog record, simulator otherwise"
+        ),
+    )
+    p.add_argument(
         "--profile",
         choices=("flat", "ball"),
-        default="flat",
-        help="defect profile: the paper's flat d_r, or capped at the ball's reach",
+        default=None,
+        help="defect profile, overriding the model's: the paper's flat d_r, or capped at the "
+        "ball's reach",
     )
     p.add_argument("--starts", type=int, default=5, help="initial guesses (vmapped)")
     p.add_argument("--max-iterations", type=int, default=25)
@@ -65,6 +79,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.set_defaults(func=run)
     return p
 
+
+# Where reports put the CWRU drive-end fault resonance (physics.md), as identify/cwru_sizes.py.
+RIG_RESONATOR_HZ = 3500.0
+MODELS = {
+    "simulator": "the paper's flat defect, no resonator",
+    "rig": "ball profile, 3.5 kHz housing resonator, entry-exit interval prior",
+}
 
 _CATALOG_FAULT = {
     "none": "a healthy bearing",
@@ -137,9 +158,23 @@ def run(args: argparse.Namespace) -> int:
             )
         rpm = found.rpm  # the speed refined from the fault lines
 
-    note(f"fitting {args.fault}-race defect to {args.file} at {rpm:.1f} rpm ...", quiet=args.quiet)
+    model, why = args.model, ""
+    if model == "auto":
+        model = "rig" if "fault" in recording.info else "simulator"
+        why = "; auto: " + ("a" if model == "rig" else "not a") + " CWRU catalog record"
+        why += ", --model to choose"
+    note(
+        f"fitting {args.fault}-race defect to {args.file} at {rpm:.1f} rpm with the {model}"
+        f" model ({MODELS[model]}{why}) ...",
+        quiet=args.quiet,
+    )
+    rig = model == "rig"
+    params = ModelParameters(resonator=Resonator(frequency_hz=RIG_RESONATOR_HZ)) if rig else None
     options = IdentifyOptions(
-        n_starts=args.starts, max_iterations=args.max_iterations, profile=args.profile
+        n_starts=args.starts,
+        max_iterations=args.max_iterations,
+        profile=args.profile or ("ball" if rig else "flat"),
+        interval_prior=rig,
     )
     with ProgressBar("compiling, evaluating the starts", enabled=not args.quiet) as bar:
 
@@ -153,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
             rpm,
             fault=args.fault,
             bearing_name=bearing_name,
+            params=params,
             options=options,
             progress=report,
         )

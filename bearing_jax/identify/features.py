@@ -193,6 +193,25 @@ def blended_harmonics(
     return tuple(int(i) for i in k[gap < 2.0 / window_s])
 
 
+def sideband_resolving_turns(geometry: BearingGeometry) -> int:
+    """Whole shaft turns a Hann window must span to resolve each harmonic k BPFI of an
+    inner-race fault from the shaft-rate sideband (k + 1) BPFI - m fr of the next one, m the
+    integer nearest BPFI / fr: their gap |BPFI - m fr| must exceed the main lobe's
+    half-width 2 / window.
+
+    The impacts are modulated once per shaft turn, so every harmonic carries +-fr sidebands,
+    and where BPFI lies near a multiple of fr the lines of neighbouring harmonics blend; the
+    window then reads their sum at a relative phase that the recording's windows and the
+    single simulated one do not share. The 6203 (BPFI = 4.947 fr: a gap of 0.053 fr) needs
+    38 turns; measured at the truth of a noise-free 4 s inner-race recording at 12 kHz, the
+    loss was 6.4 (1797 rpm) and 8.5 (1730 rpm) with the 15 turns closest to 0.5 s, 0.017
+    and 0.018 with 38. The 6205 (5.415 fr) and the paper's bearing (5.423 fr) need 5.
+    """
+    ratio = float(fault_frequencies(geometry, 60.0).bpfi)  # BPFI / fr: at 1 rev/s
+    gap = abs(ratio - round(ratio))
+    return math.ceil(2.0 / max(gap, 1e-3))
+
+
 def _psd(x: Array, fs: float) -> tuple[np.ndarray, Array]:
     n = x.shape[-1]
     w = np.hanning(n)

@@ -55,6 +55,7 @@ from .features import (
     fault_frequency,
     features,
     recording_features,
+    sideband_resolving_turns,
 )
 from .interval import entry_exit_interval
 from .loss import LossWeights, Residuals, expected_features, residuals
@@ -85,7 +86,9 @@ class IdentifyOptions(eqx.Module):
         sim_duration: simulated seconds per loss evaluation (after `settle`), which is also
             the window the recording's features are averaged over; None: 0.2 s for an outer-
             race fault (periodic at BPFO) and, for an inner-race one, the whole number of
-            shaft turns at the nominal speed closest to 0.5 s. The inner race's impacts move
+            shaft turns at the nominal speed closest to 0.5 s, or more where the bearing's
+            sidebands need them (`features.sideband_resolving_turns`: 38 for the 6203, 1.3 s
+            at 1750 rpm). The inner race's impacts move
             through the load zone once per shaft turn, so a window's features depend on the
             shaft phase it starts at unless it spans whole turns (the Hann window's squared
             weights then have no component at the turn's harmonics). Measured, the loss at
@@ -137,15 +140,19 @@ class IdentifyOptions(eqx.Module):
     rtol: float = 1e-4
     step_tol: float = 1e-3
 
-    def window_seconds(self, fault: str, rpm: float) -> float:
+    def window_seconds(
+        self, fault: str, rpm: float, geometry: BearingGeometry | str = "6205"
+    ) -> float:
         """Seconds simulated per evaluation (and the recording's feature window) for a
-        recording at nominal speed `rpm` (rev/min)."""
+        recording at nominal speed `rpm` (rev/min) of bearing `geometry`: for an inner-race
+        fault, at least the turns that resolve its sidebands (`sideband_resolving_turns`)."""
         if self.sim_duration is not None:
             return float(self.sim_duration)
         if fault == "outer":
             return OUTER_WINDOW_S
         turn = 60.0 / rpm
-        return max(round(INNER_WINDOW_S / turn), 1) * turn
+        turns = max(round(INNER_WINDOW_S / turn), 1, sideband_resolving_turns(bearing(geometry)))
+        return turns * turn
 
 
 class Identification(eqx.Module):
@@ -505,7 +512,7 @@ def _setup(signal, fs, rpm, fault, bearing_name, params, bounds, weights, option
     geometry = bearing(bearing_name)
     x = np.asarray(signal, dtype=np.float64)
     _check_recording(x, fs, rpm, geometry, fault)
-    n_window = min(int(round(options.window_seconds(fault, rpm) * fs)), x.size)
+    n_window = min(int(round(options.window_seconds(fault, rpm, geometry) * fs)), x.size)
     if spec is None:
         spec = FeatureSpec.for_recording(fault, fs, rpm, geometry, window_s=n_window / fs)
     problem = _Problem(
