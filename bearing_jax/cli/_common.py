@@ -117,7 +117,9 @@ def check_output_file(option: str, path: str | os.PathLike) -> Path:
 # ---------------------------------------------------------------------------------------------
 
 
-def load_fault_channel(path, channel: str | None, fs: float | None, rpm: float | None, *, quiet):
+def load_fault_channel(
+    path, channel: str | None, fs: float | None, rpm: float | None, *, quiet: bool
+):
     """Load `channel` of a recording (`bearing_jax.data.load_recording`); by default the sensor
     at the faulty bearing: DE, or FE for a CWRU fan-end fault record, whose DE sensor sits at
     the healthy drive-end bearing."""

@@ -88,10 +88,10 @@ class IdentifyOptions(eqx.Module):
             race fault (periodic at BPFO) and, for an inner-race one, the whole number of
             shaft turns at the nominal speed closest to 0.5 s, or more where the bearing's
             sidebands need them (`features.sideband_resolving_turns`: 38 for the 6203, 1.3 s
-            at 1750 rpm). The inner race's impacts move
-            through the load zone once per shaft turn, so a window's features depend on the
-            shaft phase it starts at unless it spans whole turns (the Hann window's squared
-            weights then have no component at the turn's harmonics). Measured, the loss at
+            at 1750 rpm). The inner race's impacts move through the load zone once per shaft
+            turn, so a window's features depend on the shaft phase it starts at unless it
+            spans whole turns (the Hann window's squared weights then have no component at
+            the turn's harmonics). Measured, the loss at
             the truth of noise-free 4 s recordings (raw lines coherent): 0.2 s ~0.4, 0.5 s
             ~0.02 at 12 kHz; at 48 kHz, 1708.8 rpm 1.68 with 0.5 s (14.24 turns) and 0.008
             with 14 turns, 1760.4 rpm 7.2 with 0.5 s and 4.2 with 15 turns; at 12 kHz no gain
