@@ -72,7 +72,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--starts", type=int, default=5, help="initial guesses (vmapped)")
     p.add_argument("--max-iterations", type=int, default=25)
-    p.add_argument("--force", action="store_true", help="fit even if the diagnosis disagrees")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="fit even if the CWRU catalog or the diagnosis disagrees",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", metavar="PNG", help="write the loss curve and feature fit")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
