@@ -84,8 +84,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-# Where reports put the CWRU drive-end fault resonance (physics.md), as identify/cwru_sizes.py.
-RIG_RESONATOR_HZ = 3500.0
+# The rig's resonator is `Resonator()`'s default, 3.5 kHz: where reports put the CWRU
+# drive-end fault resonance (physics.md).
 MODELS = {
     "simulator": "the paper's flat defect, no resonator",
     "rig": "ball profile, 3.5 kHz housing resonator, entry-exit interval prior",
@@ -173,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         quiet=args.quiet,
     )
     rig = model == "rig"
-    params = ModelParameters(resonator=Resonator(frequency_hz=RIG_RESONATOR_HZ)) if rig else None
+    params = ModelParameters(resonator=Resonator()) if rig else None
     options = IdentifyOptions(
         n_starts=args.starts,
         max_iterations=args.max_iterations,
