@@ -275,8 +275,8 @@ def test_cli_identify_bad_input_exits_2(tmp_path, capsys, recording):
 
 
 def test_cli_identify_follows_the_cwru_catalog(tmp_path, capsys, recording):
-    # Before any fitting: a record the catalog lists as a ball fault or a healthy bearing is
-    # refused for a race fit, and one of the NTN bearing (no preset geometry) needs --bearing.
+    # Before any fitting: a record the catalog lists as a ball fault, a healthy bearing or the
+    # other race is refused, and one of the NTN bearing (no preset geometry) needs --bearing.
     import scipy.io
 
     def record(number: int) -> str:
@@ -286,7 +286,11 @@ def test_cli_identify_follows_the_cwru_catalog(tmp_path, capsys, recording):
         )
         return str(path)
 
-    for number, fault, said in ((118, "inner", "a ball fault"), (97, "outer", "a healthy")):
+    for number, fault, said in (
+        (118, "inner", "a ball fault"),
+        (97, "outer", "a healthy"),
+        (130, "inner", "an outer-race fault"),
+    ):
         assert main(["identify", record(number), "--fault", fault]) == 2
         err = capsys.readouterr().err
         assert said in err and "--force" in err and "Traceback" not in err
