@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import abc
 import math
+from typing import ClassVar
 
 import equinox as eqx
 import jax
@@ -20,7 +21,7 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from .contact import logistic, smooth_max0
-from .geometry import BearingGeometry
+from .geometry import BearingGeometry, fault_frequencies
 
 # Default edge length (m): about 3 solver steps of surface travel at 1750 rpm and 0.01 deg,
 # short against the smallest CWRU pit (0.178 mm).
@@ -67,7 +68,54 @@ def max_drop(width: ArrayLike, ball_diameter: ArrayLike) -> Array:
 
 
 class AbstractDefect(eqx.Module):
-    """A localised defect: maps the ball positions to each ball's extra clearance (m)."""
+    """A localised defect: maps the ball positions to each ball's extra clearance (m).
+
+    A defect type also knows its own kinematics and names, as class-level facts that hold
+    without an instance (so `OuterRaceDefect.fault_frequency(geometry, rpm)` works before a
+    width is known):
+
+    - `fault`: its short name ("outer", "inner", "ball"; "none" for a healthy bearing), the
+      name the CLI and the results use;
+    - `family`: the label of its characteristic envelope line ("BPFO", "BPFI", "2BSF");
+    - `fault_frequency`: that line's frequency (Hz) at a shaft speed;
+    - `sideband_name` and `sideband_frequency`: the modulation that splits each harmonic
+      into sidebands (the shaft rate fr for an inner-race defect, which turns with the
+      shaft; the cage rate FTF for a ball defect, which goes round with the cage), or None;
+    - `harmonic_label(k)` and `sideband_label(k, sign)`: the names of those lines.
+    """
+
+    fault: ClassVar[str]
+    family: ClassVar[str]
+    description: ClassVar[str]  # e.g. "outer-race", for "outer-race fault"
+    sideband_name: ClassVar[str | None] = None
+
+    @classmethod
+    @abc.abstractmethod
+    def fault_frequency(cls, geometry: BearingGeometry, rpm: ArrayLike) -> Array:
+        """Frequency (Hz) of the defect's characteristic envelope line at `rpm` (rev/min)."""
+
+    @classmethod
+    def sideband_frequency(cls, geometry: BearingGeometry, rpm: ArrayLike) -> Array | None:
+        """Spacing (Hz) of the sidebands around each harmonic, or None (no modulation)."""
+        return None
+
+    @classmethod
+    def harmonic_order(cls, k: int) -> int:
+        """The multiple of the family's base frequency that harmonic `k` (1, 2, ...) is: k, or
+        2 k for "2BSF" (a ball defect strikes twice per spin)."""
+        return 2 * k if cls.family.startswith("2") else k
+
+    @classmethod
+    def harmonic_label(cls, k: int) -> str:
+        """Name of the k-th harmonic (k >= 1): "BPFO", "2BPFO", ...; "2BSF", "4BSF", ..."""
+        base = cls.family.lstrip("0123456789")
+        order = cls.harmonic_order(k)
+        return base if order == 1 else f"{order}{base}"
+
+    @classmethod
+    def sideband_label(cls, k: int, sign: int) -> str:
+        """Name of the lower (`sign` < 0) or upper sideband of the k-th harmonic."""
+        return f"{cls.harmonic_label(k)}{'-' if sign < 0 else '+'}{cls.sideband_name}"
 
     @abc.abstractmethod
     def clearance(
@@ -101,10 +149,18 @@ class AbstractDefect(eqx.Module):
 
 
 class NoDefect(AbstractDefect):
-    """A healthy bearing."""
+    """A healthy bearing. Its line is BPFO: the load carried by a changing set of balls
+    makes even a healthy bearing's stiffness vary at the ball-pass frequency."""
 
+    fault: ClassVar[str] = "none"
+    family: ClassVar[str] = "BPFO"
+    description: ClassVar[str] = "healthy"
     width: float = 0.0
     depth: float = 0.0
+
+    @classmethod
+    def fault_frequency(cls, geometry, rpm):
+        return fault_frequencies(geometry, rpm).bpfo
 
     def clearance(self, geometry, ball_angles, shaft_angle, spin_angle):
         return jnp.zeros_like(ball_angles)
@@ -207,11 +263,19 @@ class OuterRaceDefect(_RaceDefect):
             the depth a ball can reach into the pit, see `ball_drop`).
     """
 
+    fault: ClassVar[str] = "outer"
+    family: ClassVar[str] = "BPFO"
+    description: ClassVar[str] = "outer-race"
+
     def __init__(
         self, width, depth, angle=_OUTER_RACE_SIX_OCLOCK, edge=DEFAULT_EDGE, profile="flat"
     ):
         self.width, self.depth, self.angle, self.edge = width, depth, angle, edge
         self.profile = profile
+
+    @classmethod
+    def fault_frequency(cls, geometry, rpm):
+        return fault_frequencies(geometry, rpm).bpfo
 
     def race_radius(self, geometry):
         return geometry.outer_race_radius
@@ -238,9 +302,22 @@ class InnerRaceDefect(_RaceDefect):
         profile: "flat" or "ball", as for `OuterRaceDefect`.
     """
 
+    fault: ClassVar[str] = "inner"
+    family: ClassVar[str] = "BPFI"
+    description: ClassVar[str] = "inner-race"
+    sideband_name: ClassVar[str | None] = "fr"
+
     def __init__(self, width, depth, angle=0.0, edge=DEFAULT_EDGE, profile="flat"):
         self.width, self.depth, self.angle, self.edge = width, depth, angle, edge
         self.profile = profile
+
+    @classmethod
+    def fault_frequency(cls, geometry, rpm):
+        return fault_frequencies(geometry, rpm).bpfi
+
+    @classmethod
+    def sideband_frequency(cls, geometry, rpm):
+        return fault_frequencies(geometry, rpm).fr
 
     def race_radius(self, geometry):
         return geometry.inner_race_radius
@@ -266,6 +343,10 @@ class BallDefect(AbstractDefect):
         edge: sigmoid edge length (m).
     """
 
+    fault: ClassVar[str] = "ball"
+    family: ClassVar[str] = "2BSF"
+    description: ClassVar[str] = "ball"
+    sideband_name: ClassVar[str | None] = "FTF"
     width: ArrayLike
     depth: ArrayLike
     ball: int = eqx.field(static=True)
@@ -274,6 +355,14 @@ class BallDefect(AbstractDefect):
 
     def __init__(self, width, depth, ball=0, angle=0.0, edge=DEFAULT_EDGE):
         self.width, self.depth, self.ball, self.angle, self.edge = width, depth, ball, angle, edge
+
+    @classmethod
+    def fault_frequency(cls, geometry, rpm):
+        return 2.0 * fault_frequencies(geometry, rpm).bsf
+
+    @classmethod
+    def sideband_frequency(cls, geometry, rpm):
+        return fault_frequencies(geometry, rpm).ftf
 
     def __check_init__(self):
         _check_nonneg("width", self.width, strict=True)
@@ -303,3 +392,30 @@ class BallDefect(AbstractDefect):
     def expand_clearance(self, geometry, parts, ball_angles):
         onehot = jnp.zeros_like(ball_angles).at[self.ball % geometry.n_balls].set(1.0)
         return parts * onehot
+
+
+DEFECT_TYPES: dict[str, type[AbstractDefect]] = {
+    cls.fault: cls for cls in (NoDefect, OuterRaceDefect, InnerRaceDefect, BallDefect)
+}
+"""Every defect type by its `fault` name: "none", "outer", "inner", "ball"."""
+
+FAULTS = tuple(DEFECT_TYPES)
+"""The fault names, "none" first."""
+
+DEFECT_FAULTS = FAULTS[1:]
+"""The names of the three defect families (no "none")."""
+
+
+def defect_type(fault: str | AbstractDefect | type[AbstractDefect] | None) -> type[AbstractDefect]:
+    """The defect type of a fault name ("none", "outer", "inner", "ball"; any case), of a
+    defect, or of a defect type; None is a healthy bearing. Raises ValueError for anything
+    else, listing the names."""
+    if fault is None:
+        return NoDefect
+    if isinstance(fault, type) and issubclass(fault, AbstractDefect):
+        return fault
+    if isinstance(fault, AbstractDefect):
+        return type(fault)
+    if isinstance(fault, str) and fault.lower() in DEFECT_TYPES:
+        return DEFECT_TYPES[fault.lower()]
+    raise ValueError(f"unknown fault {fault!r}: choose one of {', '.join(FAULTS)}")

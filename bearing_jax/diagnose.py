@@ -79,7 +79,8 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from . import signal as sg
-from .geometry import DEFECT_FAULTS, FAULTS, BearingGeometry, fault_frequencies
+from .defects import DEFECT_FAULTS, FAULTS
+from .geometry import BearingGeometry, fault_frequencies
 from .geometry import bearing as _geometry
 
 __all__ = [

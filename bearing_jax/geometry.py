@@ -69,9 +69,6 @@ class BearingGeometry(eqx.Module):
 # Sources: "paper" is the seed paper's Table 1. "6205" is the CWRU drive-end SKF 6205-2RS JEM
 # (ball 0.3126 in, pitch 1.537 in, 9 balls; CWRU bearing page). "6203" is the CWRU fan-end
 # SKF 6203-2RS JEM (ball 0.2656 in, pitch 1.122 in, 8 balls; same page).
-# Fault locations, by name: "none" (healthy) and the three defect families.
-FAULTS = ("none", "outer", "inner", "ball")
-DEFECT_FAULTS = FAULTS[1:]
 
 BEARINGS: dict[str, BearingGeometry] = {
     "paper": BearingGeometry(name="paper", n_balls=9, ball_diameter=8e-3, pitch_diameter=39e-3),

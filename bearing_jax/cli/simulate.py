@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry import BEARINGS, FAULTS
+from ..defects import FAULTS
+from ..geometry import BEARINGS
 from ..simulate import DEFAULT_STEP_DEG
 from ._common import (
     ProgressBar,

@@ -13,7 +13,7 @@ import math
 import time
 from pathlib import Path
 
-from ..geometry import DEFECT_FAULTS
+from ..defects import DEFECT_FAULTS
 from ._common import ProgressBar, UsageError, check_positive, note, print_json
 from .simulate import add_run_options
 

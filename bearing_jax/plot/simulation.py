@@ -17,7 +17,8 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from ..defects import AbstractDefect, BallDefect, InnerRaceDefect, NoDefect, OuterRaceDefect
-from ..geometry import FAULTS, BearingGeometry, FaultFrequencies, fault_frequencies
+from ..defects import FAULTS
+from ..geometry import BearingGeometry, FaultFrequencies, fault_frequencies
 from ..geometry import bearing as _geometry
 from ..signal import envelope_spectrum
 
