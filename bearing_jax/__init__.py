@@ -1,12 +1,9 @@
 """bearing_jax: a differentiable JAX simulator of faulty rolling-element bearings.
 
-Importing it turns on JAX's float64 mode: the solver's default accuracy needs it. Pass
-`dtype=jnp.float32` to `simulate` for the float32 mode.
+Importing it changes no JAX setting. `simulate`, `sweep`, `diagnose` and `identify` compute
+in float64 by default, inside a scoped `jax.enable_x64` where the caller's x64 flag is off
+(see `bearing_jax._precision`); pass `dtype=jnp.float32` to `simulate` for float32.
 """
-
-import jax
-
-jax.config.update("jax_enable_x64", True)
 
 from .contact import hertz_constant as hertz_constant
 from .contact import hertz_force as hertz_force
@@ -36,7 +33,9 @@ from .noise import add_sensor_noise as add_sensor_noise
 from .simulate import Simulation as Simulation
 from .simulate import SimulationError as SimulationError
 from .simulate import simulate as simulate
-from .simulate import simulate_batch as simulate_batch
+from .solver import RK4 as RK4
+from .solver import AbstractSolver as AbstractSolver
+from .solver import Diffrax as Diffrax
 from .sweep import SweepResult as SweepResult
 from .sweep import load_sweep as load_sweep
 from .sweep import sweep as sweep

@@ -12,7 +12,16 @@ import jax.numpy as jnp
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._kernels import smooth_max0
 from .geometry import BearingGeometry
+
+__all__ = [
+    "hertz_constant",
+    "hertz_force",
+    "race_contact_constants",
+    "smooth_max0",
+    "three_halves_power",
+]
 
 
 def _contact_constant(sum_curvature, rx, ry, reduced_modulus) -> Array:
@@ -81,114 +90,6 @@ def _three_halves_power_jvp(primals, tangents):
     (x,), (dx,) = primals, tangents
     root = jnp.sqrt(x)
     return x * root, 1.5 * root * dx
-
-
-# Softplus without libm calls. XLA:CPU evaluates exp and log1p element by element through
-# library routines (~10 ns per ball and evaluation, half of an RK4 step's time); the same
-# function written as polynomials in plain arithmetic vectorises. Coefficients are Taylor's,
-# truncated where the next term is below the dtype's rounding; Estrin's scheme keeps the
-# dependency chains short. Agreement with jax.nn.softplus: within 3 ulp in float64 (tested).
-# ln 2 split in two, so that k * hi is exact for every k the exponent range allows: fdlibm's
-# split for float64, Cephes' for float32.
-_LN2_SPLIT = {
-    jnp.dtype(jnp.float64): (6.93147180369123816490e-01, 1.90821492927058770002e-10),
-    jnp.dtype(jnp.float32): (0.693359375, -2.12194440e-4),
-}
-
-
-def _estrin(x: Array, coefficients: list[float]) -> Array:
-    """sum_k c_k x^k by Estrin's scheme (pairs, then pairs of pairs)."""
-    terms = [coefficients[k] + coefficients[k + 1] * x for k in range(0, len(coefficients) - 1, 2)]
-    if len(coefficients) % 2:
-        terms.append(jnp.full_like(x, coefficients[-1]))
-    power = x * x
-    while len(terms) > 1:
-        paired = [terms[k] + terms[k + 1] * power for k in range(0, len(terms) - 1, 2)]
-        if len(terms) % 2:
-            paired.append(terms[-1])
-        terms, power = paired, power * power
-    return terms[0]
-
-
-def _exp_neg(a: Array) -> Array:
-    """exp(-a) for a >= 0: 2^-k exp(r), |r| <= ln2 / 2; a is capped where exp(-a) would
-    leave the normal range (the result is then the smallest such value, not 0)."""
-    f64 = a.dtype == jnp.float64
-    a = jnp.minimum(a, 708.0 if f64 else 87.0)
-    k = jnp.round(a * (1.0 / math.log(2.0)))
-    hi, lo = _LN2_SPLIT[a.dtype]
-    r = (k * hi - a) + k * lo
-    degree = 13 if f64 else 7
-    p = _estrin(r, [1.0 / math.factorial(n) for n in range(degree + 1)])
-    int_type, bias, shift = (jnp.int64, 1023, 52) if f64 else (jnp.int32, 127, 23)
-    bits = jax.lax.shift_left(bias - k.astype(int_type), jnp.asarray(shift, int_type))
-    return p * jax.lax.bitcast_convert_type(bits, a.dtype)
-
-
-def _log1p_unit(w: Array) -> Array:
-    """log1p(w) for 0 <= w <= 1, as 2 atanh(s), s = w / (2 + w) <= 1/3: a series in s^2."""
-    # A division-free degree-20 polynomial in w was tried in session 2 and measured slower
-    # everywhere (this series -> that polynomial):
-    # forward 0.091 -> 0.121 s, jax.grad 0.42 -> 0.68 s, jax.jacfwd 0.30 -> 0.52 s for a 0.2 s
-    # simulation, simulate_batch of 64 219 -> 342 ns per step and configuration.
-    s = w / (2.0 + w)
-    n_terms = 18 if w.dtype == jnp.float64 else 8
-    return 2.0 * s * _estrin(s * s, [1.0 / (2 * k + 1) for k in range(n_terms)])
-
-
-@jax.custom_jvp
-def logistic(x: ArrayLike) -> Array:
-    """The logistic sigmoid 1 / (1 + e^-x), as `jax.nn.sigmoid` but without libm calls
-    (vectorises on CPU; within a few ulp of it). Float32 or float64."""
-    x = _float_operands(x, 1.0)[0]
-    e = _exp_neg(jnp.abs(x))
-    return jnp.where(x >= 0.0, 1.0, e) / (1.0 + e)
-
-
-@logistic.defjvp
-def _logistic_jvp(primals, tangents):
-    x = _float_operands(primals[0], 1.0)[0]
-    e = _exp_neg(jnp.abs(x))
-    inv = 1.0 / (1.0 + e)
-    return jnp.where(x >= 0.0, 1.0, e) * inv, e * inv * inv * tangents[0]
-
-
-def _softplus_parts(u: Array) -> tuple[Array, Array]:
-    """softplus(u) = log(1 + e^u), and w = exp(-|u|)."""
-    w = _exp_neg(jnp.abs(u))
-    return jnp.maximum(u, 0.0) + _log1p_unit(w), w
-
-
-@jax.custom_jvp
-def smooth_max0(x: ArrayLike, length: ArrayLike) -> Array:
-    """Softplus-regularised max(x, 0): `length * log(1 + exp(x / length))` (same units as x).
-
-    `length` (m) is the smoothing length scale; the largest error, at x = 0, is
-    `length * log(2)`, and the function tends to the hard max as `length` -> 0. Float32 or
-    float64 (other float types compute in float32).
-    """
-    x, length = _float_operands(x, length)
-    # x * (1 / length): one division per length, not per element (the same to an ulp).
-    return length * _softplus_parts(x * (1.0 / length))[0]
-
-
-@smooth_max0.defjvp
-def _smooth_max0_jvp(primals, tangents):
-    x, length = _float_operands(*primals)
-    dx, dlength = tangents
-    u = x * (1.0 / length)
-    soft, w = _softplus_parts(u)
-    # d softplus / du is the logistic function, 1 / (1 + e^-u), from the same w.
-    slope = jnp.where(u >= 0.0, 1.0, w) / (1.0 + w)
-    tangent = slope * dx + (soft - u * slope) * dlength
-    return length * soft, tangent
-
-
-def _float_operands(x, length) -> tuple[Array, Array]:
-    dtype = jnp.result_type(x, length, float)
-    if dtype not in (jnp.float32, jnp.float64):
-        dtype = jnp.float32
-    return jnp.asarray(x, dtype), jnp.asarray(length, dtype)
 
 
 def hertz_force(deflection: ArrayLike, stiffness: ArrayLike, length: ArrayLike) -> Array:

@@ -20,7 +20,7 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from .contact import logistic, smooth_max0
+from ._kernels import floor_remainder, logistic, smooth_max0
 from .geometry import BearingGeometry, fault_frequencies
 
 # Default edge length (m): about 3 solver steps of surface travel at 1750 rpm and 0.01 deg,
@@ -209,7 +209,7 @@ class _RaceDefect(AbstractDefect):
     def _pit(self, geometry, offset):
         """Extra clearance (m) at surface offsets (m) from the centre, by profile: "flat" is
         the paper's d_r over the width (Eq. 9-10); "ball" caps d_r at the depth the ball can
-        actually reach into a pit narrower than itself (physics.md's effective drop)."""
+        actually reach into a pit narrower than itself (the effective drop: docs/model.md)."""
         if self.profile == "flat":
             return self.depth * smooth_window(offset, 0.5 * self.width, self.edge)
         drop = ball_drop(offset, self.width, geometry.ball_radius, self.edge)
@@ -239,13 +239,11 @@ class _RaceDefect(AbstractDefect):
         radius = self.race_radius(geometry)
         # Offset of the defect centre ahead of ball 0, in [0, 2 pi), then the ball just
         # behind it (lo) and the one just ahead (lo + 1).
-        # Floor-based remainders: jnp.mod lowers to a libm fmod that does not vectorise.
-        ahead = centre - ball0
-        ahead = ahead - (2.0 * jnp.pi) * jnp.floor(ahead * (0.5 / jnp.pi))
+        ahead = floor_remainder(centre - ball0, 2.0 * jnp.pi, inverse=0.5 / jnp.pi)
         lo = jnp.floor(ahead / spacing)
         offsets = jnp.stack([ahead - lo * spacing, ahead - (lo + 1.0) * spacing])
         pair = self._pit(geometry, offsets * radius)
-        lo_ball = lo - z * jnp.floor(lo / z)  # lo is a small whole number: exact
+        lo_ball = floor_remainder(lo, z)  # lo is a small whole number: exact
         hi_ball = jnp.where(lo_ball == z - 1, 0.0, lo_ball + 1.0)
         return lo_ball, hi_ball, pair
 

@@ -21,63 +21,10 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._kernels import sin_cos
 from .contact import hertz_constant, hertz_force
 from .defects import AbstractDefect, NoDefect
 from .geometry import BearingGeometry, bearing
-
-# sin and cos in plain arithmetic, which XLA:CPU vectorises (its sin and cos are scalar libm
-# calls, ~20 ns per configuration and evaluation, a third of a batched RK4 step). fdlibm's
-# kernels: Cody-Waite reduction by pi/2 (33 + 53 bits), minimax polynomials on [-pi/4, pi/4];
-# within an ulp or two of libm in float64 (tested), for the angles of the state (< 1e5 rad).
-_PIO2_HI, _PIO2_LO = 1.57079632673412561417e00, 6.07710050650619224932e-11
-_SIN = (
-    -1.66666666666666324348e-01,
-    8.33333333332248946124e-03,
-    -1.98412698298579493134e-04,
-    2.75573137070700676789e-06,
-    -2.50507602534068634195e-08,
-    1.58969099521155010221e-10,
-)
-_COS = (
-    4.16666666666666019037e-02,
-    -1.38888888888741095749e-03,
-    2.48015872894767294178e-05,
-    -2.75573143513906633035e-07,
-    2.08757232129817482790e-09,
-    -1.13596475577881948265e-11,
-)
-
-
-def _horner(x, coefficients):
-    acc = jnp.full_like(x, coefficients[-1])
-    for c in coefficients[-2::-1]:
-        acc = acc * x + c
-    return acc
-
-
-@jax.custom_jvp
-def sin_cos(x: Array) -> tuple[Array, Array]:
-    """(sin x, cos x) without libm calls, float64 (other dtypes use jnp.sin, jnp.cos)."""
-    x = jnp.asarray(x)
-    if x.dtype != jnp.float64:
-        return jnp.sin(x), jnp.cos(x)
-    k = jnp.round(x * (2.0 / math.pi))
-    r = (x - k * _PIO2_HI) - k * _PIO2_LO
-    z = r * r
-    s = r + (r * z) * _horner(z, _SIN)
-    c = (1.0 - 0.5 * z) + (z * z) * _horner(z, _COS)
-    q = k - 4.0 * jnp.floor(k * 0.25)  # quadrant, 0..3
-    odd = (q == 1.0) | (q == 3.0)
-    sin = jnp.where(odd, c, s)
-    cos = jnp.where(odd, s, c)
-    return jnp.where(q >= 2.0, -sin, sin), jnp.where((q == 1.0) | (q == 2.0), -cos, cos)
-
-
-@sin_cos.defjvp
-def _sin_cos_jvp(primals, tangents):
-    (x,), (dx,) = primals, tangents
-    sin, cos = sin_cos(x)
-    return (sin, cos), (cos * dx, -sin * dx)
 
 
 class Resonator(eqx.Module):
@@ -132,7 +79,7 @@ class Slip(eqx.Module):
     def speed_factor(self, t: Array, cage_rate: Array) -> Array:
         """1 + g(t), the relative cage speed at time t (s), cage rate in rad/s."""
         # Terms along axis 0, (n, *batch): cage_rate may be one rate per configuration (the
-        # batch-minor layout of `solver.integrate_rk4_batched`).
+        # batch-minor layout of `solver.integrate_rk4`).
         trailing = (1,) * jnp.ndim(cage_rate)
         omega = self.frequency_ratios.reshape((-1,) + trailing) * cage_rate
         phases = self.phases.reshape((-1,) + trailing)

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import diffrax
 import equinox as eqx
@@ -14,27 +14,32 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._precision import float64_by_default, traced
+from ._progress import reporting
 from .antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH, decimate
 from .defects import AbstractDefect, NoDefect
 from .geometry import BearingGeometry, bearing
 from .model import BearingModel, ModelParameters
-from .solver import (
-    integrate_diffrax,
-    integrate_rk4,
-    integrate_rk4_batched,
-    single_kernel_default,
-)
+from .solver import AbstractSolver, as_solver
 
 DEFAULT_STEP_DEG = 0.01  # the paper's step: 0.01 deg of shaft rotation
 DEFAULT_SETTLE = 0.01  # s simulated and dropped before the first output sample
+DTYPES = (jnp.float32, jnp.float64)  # what the solver supports
 
 
 class SimulationError(RuntimeError):
     """The simulation produced a non-finite state."""
 
 
+NOT_FINITE = (
+    "the simulated state is not finite: the solver step is too large for the contact "
+    "stiffness (try a smaller step_deg), or the load, depth or parameters are unphysical"
+)
+
+
 class Simulation(eqx.Module):
-    """Output of `simulate`, sampled at `fs`; arrays have the sample axis first.
+    """Output of `simulate`, sampled at `fs`; arrays have the sample axis first (after the
+    configuration axis of a batched run).
 
     Attributes:
         signal: the measured channel (m/s^2): housing vertical acceleration, like CWRU's
@@ -106,6 +111,7 @@ def solver_step(rpm: float, fs: float, step_deg: float, oversample: int) -> tupl
     return n_sub, internal / n_sub
 
 
+@float64_by_default
 def simulate(
     defect: AbstractDefect | None = None,
     *,
@@ -118,16 +124,19 @@ def simulate(
     settle: float = DEFAULT_SETTLE,
     oversample: int = DEFAULT_OVERSAMPLE,
     step_rpm: float | None = None,
-    solver: diffrax.AbstractSolver | None = None,
-    rtol: float = 1e-10,
-    atol: float = 1e-14,
+    solver: AbstractSolver | diffrax.AbstractSolver | None = None,
     dtype=None,
     throw: bool = True,
-    checkpoint: bool = True,
     progress: Callable[[float], None] | None = None,
-    single_kernel: bool | None = None,
 ) -> Simulation:
-    """Simulate the bearing's vibration.
+    """Simulate the bearing's vibration, for one configuration or a batch of them.
+
+    A batch: the defect's array fields (e.g. width and depth, m) and `rpm` are each either
+    one value or a 1-D array of B values, one per configuration; everything else
+    (parameters, bearing, step) is shared. The result's arrays then carry the batch first,
+    as `jax.vmap` of single runs would, and equal them to rounding. The fixed-step solver
+    runs a batch with the configurations as its vector lanes (`solver.integrate_rk4`),
+    faster than that vmap.
 
     Args:
         defect: `OuterRaceDefect`, `InnerRaceDefect`, `BallDefect` or `NoDefect` (None).
@@ -137,19 +146,22 @@ def simulate(
         step_deg: solver step in degrees of shaft rotation (0.01, the paper's).
         bearing_name: geometry preset ("6205", "paper", "6203") or a `BearingGeometry`.
         params: model parameters (defaults: `ModelParameters()`).
+        settle: time simulated before the first output sample (s).
         oversample: internal grid rate over fs for anti-aliasing (see `antialias`).
-        step_rpm: the speed that sets the (static) number of solver steps; defaults to rpm,
-            needed when rpm is traced. Use the fastest speed of a sweep.
-        solver: None for the fixed-step RK4 scan; a diffrax solver (e.g. `diffrax.Dopri8()`)
-            for an adaptive reference run at `rtol`/`atol`.
-        dtype: jnp.float64 (default when x64 is on) or jnp.float32.
-        throw: raise `SimulationError` if the result is not finite; else check `finite`.
-        checkpoint: checkpoint the inner loop (bounded reverse-mode memory).
+        step_rpm: the speed that sets the (static) number of solver steps; defaults to rpm
+            (the fastest of a batch), needed when rpm is traced.
+        solver: `RK4()` (None, the default: fixed-step RK4 at `step_deg`), `Diffrax(...)` or a bare
+            diffrax solver (e.g. `diffrax.Dopri8()`) for an adaptive reference run.
+        dtype: jnp.float64 (the default) or jnp.float32.
+        throw: raise `SimulationError` if the result is not finite (under a caller's jit,
+            equinox's runtime error with the same message); else check `finite`.
         progress: called with the fraction done (0..1), from inside the compiled loop.
-        single_kernel: compile each internal sample's RK4 steps into one CPU kernel (see
-            `integrate_rk4`); None reads `BEARING_JAX_SINGLE_KERNEL` (default on).
+
+    Returns:
+        A `Simulation`.
     """
-    model, dt, n_sub, n_internal, n_out, first = _prepare(
+    solver = as_solver(solver)
+    model, dt, grid = _prepare(
         defect,
         rpm,
         duration,
@@ -162,102 +174,27 @@ def simulate(
         step_rpm,
         dtype,
     )
-    report, every, single_kernel = _loop_settings(progress, n_internal, single_kernel)
-    with _progress_sink(progress):
-        return _simulate(
-            model,
-            dt,
-            n_sub,
-            n_internal,
-            n_out,
-            first,
-            oversample,
-            float(fs),
-            solver,
-            rtol,
-            atol,
-            throw,
-            checkpoint,
-            report,
-            every,
-            single_kernel,
-        )
+    # Called eagerly, a non-finite run raises SimulationError here; traced (under the
+    # caller's jit, grad or vmap) the check travels inside the computation (eqx.error_if).
+    eager = not traced((model, dt))
+    with reporting(progress, grid.n_internal) as meter:
+        sim = _simulate(model, dt, grid, solver, throw and not eager, meter)
+    if throw and eager and not bool(np.all(np.asarray(sim.finite))):
+        raise SimulationError(NOT_FINITE)
+    return sim
 
 
-def simulate_batch(
-    defect: AbstractDefect | None = None,
-    *,
-    rpm: ArrayLike,
-    duration: float,
-    fs: float = 12_000.0,
-    step_deg: float = DEFAULT_STEP_DEG,
-    bearing_name: BearingGeometry | str = "6205",
-    params: ModelParameters | None = None,
-    settle: float = DEFAULT_SETTLE,
-    oversample: int = DEFAULT_OVERSAMPLE,
-    step_rpm: float | None = None,
-    dtype=None,
-    throw: bool = True,
-    checkpoint: bool = True,
-    progress: Callable[[float], None] | None = None,
-    single_kernel: bool | None = None,
-) -> Simulation:
-    """`simulate` for B configurations at once, on the batch-minor RK4 loop.
+class _Grid(NamedTuple):
+    """The static sizes of a run: solver steps per internal sample, internal and output
+    sample counts, the internal index of the first output sample, the oversampling factor
+    and the output rate (Hz)."""
 
-    The defect's array fields (e.g. width and depth, m) and `rpm` (rev/min) are each either
-    one value for all configurations or a 1-D array of B values, one per configuration;
-    everything else (parameters, bearing, step) is shared. The solver step (s) and its
-    count are shared too: they come from `step_rpm` (default: the fastest of `rpm`, which
-    must then be concrete), as in a sweep. Returns a `Simulation` whose arrays carry the
-    batch first, as `jax.vmap` of `simulate` (fixed-step RK4) would, and equal to it to
-    rounding (impacts amplify last-bit differences to ~1e-11 relative in 0.01 s); `throw`
-    raises if any configuration is not finite.
-
-    Faster than that vmap (see `solver.integrate_rk4_batched`: the configurations, not the
-    balls, fill the vector lanes); differentiable like `simulate` (`jax.jacfwd`,
-    `jax.grad` with respect to widths, depths or speeds).
-    """
-    if step_rpm is None:
-        if isinstance(rpm, jax.core.Tracer):
-            raise ValueError("rpm is traced: pass step_rpm (a Python float) to fix the step count")
-        step_rpm = float(np.max(np.asarray(rpm)))
-    model, dt, n_sub, n_internal, n_out, first = _prepare(
-        defect,
-        rpm,
-        duration,
-        fs,
-        step_deg,
-        bearing_name,
-        params,
-        settle,
-        oversample,
-        step_rpm,
-        dtype,
-    )
-    leaves = jax.tree.leaves((model.defect, model.shaft_rate))
-    shapes = {jnp.shape(x) for x in leaves} - {()}
-    if len(shapes) != 1 or len(next(iter(shapes))) != 1:
-        raise ValueError(
-            "simulate_batch: the defect's fields and rpm must be scalars or 1-D arrays of one "
-            f"length B (at least one of them), got shapes {sorted(shapes)}"
-        )
-    report, every, single_kernel = _loop_settings(progress, n_internal, single_kernel)
-    with _progress_sink(progress):
-        return _simulate_batch(
-            model,
-            dt,
-            n_sub,
-            n_internal,
-            n_out,
-            first,
-            oversample,
-            float(fs),
-            throw,
-            checkpoint,
-            report,
-            every,
-            single_kernel,
-        )
+    n_sub: int
+    n_internal: int
+    n_out: int
+    first: int
+    oversample: int
+    fs: float
 
 
 def _prepare(
@@ -274,11 +211,13 @@ def _prepare(
     dtype,
 ):
     """Checked arguments of `simulate`: the model (float leaves as `dtype` arrays), the step
-    dt (s), sub-steps per internal sample, internal and output sample counts, and the
-    internal index of the first output sample."""
+    dt (s) and the run's static `_Grid`."""
     geometry = bearing(bearing_name)
     defect = NoDefect() if defect is None else defect
-    rpm_value = _check_positive("rpm", rpm)
+    dtype = jnp.result_type(float) if dtype is None else jnp.dtype(dtype)
+    if dtype not in DTYPES:
+        raise ValueError(f"dtype must be jnp.float32 or jnp.float64, got {dtype}")
+    _check_positive("rpm", rpm)
     fs = _check_positive("fs", fs)
     duration = _check_positive("duration", duration)
     step_deg = _check_positive("step_deg", step_deg)
@@ -286,9 +225,11 @@ def _prepare(
         raise ValueError("fs, duration and step_deg must be concrete Python numbers (static)")
     if settle < 0:
         raise ValueError(f"settle must be non-negative, got {settle!r}")
-    step_rpm = rpm_value if step_rpm is None else _check_positive("step_rpm", step_rpm)
     if step_rpm is None:
-        raise ValueError("rpm is traced: pass step_rpm (a Python float) to fix the step count")
+        if isinstance(rpm, jax.core.Tracer):
+            raise ValueError("rpm is traced: pass step_rpm (a Python float) to fix the step count")
+        step_rpm = float(np.max(np.asarray(rpm)))  # the fastest of a batch
+    step_rpm = _check_positive("step_rpm", step_rpm)
     _check_defect_fits(defect, geometry)
 
     n_sub, dt = solver_step(step_rpm, fs, step_deg, oversample)
@@ -304,47 +245,27 @@ def _prepare(
     n_internal = first + oversample * (n_out - 1) + guard + 1
 
     model = BearingModel.build(defect, rpm, geometry, params)
+    _batch_size(model)
     # Every physical float becomes an array, so it is traced: no recompilation when a width,
     # depth or speed changes.
-    dtype = jnp.result_type(float) if dtype is None else dtype
     model = jax.tree.map(lambda x: jnp.asarray(x, dtype) if _is_float(x) else x, model)
-    return model, jnp.asarray(dt, dtype), n_sub, n_internal, n_out, first
+    grid = _Grid(n_sub, n_internal, n_out, first, oversample, float(fs))
+    return model, jnp.asarray(dt, dtype), grid
 
 
-def _loop_settings(progress, n_internal: int, single_kernel: bool | None):
-    """The compiled loop's progress callback (or None), its reporting interval (internal
-    samples: about 100 reports a run) and the resolved single-kernel flag."""
-    every = max(1, n_internal // 100) if progress is not None else 1
-    single_kernel = single_kernel_default() if single_kernel is None else bool(single_kernel)
-    return (_report_progress if progress is not None else None), every, single_kernel
-
-
-@contextlib.contextmanager
-def _progress_sink(progress):
-    _PROGRESS.sink = progress
-    try:
-        yield
-    finally:
-        if progress is not None:
-            jax.effects_barrier()  # deliver every report before the sink goes
-            progress(1.0)
-        _PROGRESS.sink = None
-
-
-class _ProgressSink:
-    sink: Callable[[float], None] | None = None
-
-
-# The compiled loop calls one fixed function (so no recompilation per caller), which hands
-# the report to whatever callback the current `simulate` call was given. Not thread-local:
-# XLA may run the callback on a thread of its own.
-_PROGRESS = _ProgressSink()
-
-
-def _report_progress(k, n) -> None:
-    sink = _PROGRESS.sink
-    if sink is not None:
-        sink(float(k) / float(n))
+def _batch_size(model: BearingModel) -> int | None:
+    """B for a batch (the defect's fields and the speed: scalars or 1-D arrays of one length
+    B), None for one configuration; a ValueError for any other shapes."""
+    leaves = jax.tree.leaves((model.defect, model.shaft_rate))
+    shapes = {jnp.shape(x) for x in leaves} - {()}
+    if not shapes:
+        return None
+    if len(shapes) != 1 or len(next(iter(shapes))) != 1:
+        raise ValueError(
+            "simulate: the defect's fields and rpm must be scalars or 1-D arrays of one "
+            f"length B (one per configuration), got shapes {sorted(shapes)}"
+        )
+    return next(iter(shapes))[0]
 
 
 def _check_defect_fits(defect: AbstractDefect, geometry: BearingGeometry) -> None:
@@ -363,73 +284,11 @@ def _check_defect_fits(defect: AbstractDefect, geometry: BearingGeometry) -> Non
 
 
 @eqx.filter_jit
-def _simulate(
-    model,
-    dt,
-    n_sub,
-    n_internal,
-    n_out,
-    first,
-    oversample,
-    fs,
-    solver,
-    rtol,
-    atol,
-    throw,
-    checkpoint,
-    progress,
-    progress_every,
-    single_kernel,
-):
-    internal_dt = dt * n_sub
+def _simulate(model, dt, grid: _Grid, solver: AbstractSolver, throw, progress) -> Simulation:
+    internal_dt = dt * grid.n_sub
     # t = 0 is the first output sample; the run starts `first` internal samples earlier, with
     # the angles set back to match, so outputs line up whatever fs and settle are.
-    t0 = -first * internal_dt
-    y0 = model.initial_state(model.cage_rate * t0)
-    n = model.n_dof
-    y0 = y0.at[2 * n + 1].set(model.shaft_rate * t0).at[2 * n + 2].set(model.spin_rate * t0)
-    if solver is None:
-        ys = integrate_rk4(
-            model,
-            y0,
-            dt,
-            n_internal,
-            n_sub,
-            t0=t0,
-            checkpoint=checkpoint,
-            progress=progress,
-            progress_every=progress_every,
-            single_kernel=single_kernel,
-        )
-    else:
-        ys = integrate_diffrax(
-            model, y0, internal_dt, n_internal, solver, t0=t0, rtol=rtol, atol=atol
-        )
-    sim = _outputs(y0, ys, internal_dt, n, n_out, first, oversample)
-    return _finish(sim, throw, fs, model.shaft_rate, dt, n_sub)
-
-
-@eqx.filter_jit
-def _simulate_batch(
-    model,
-    dt,
-    n_sub,
-    n_internal,
-    n_out,
-    first,
-    oversample,
-    fs,
-    throw,
-    checkpoint,
-    progress,
-    progress_every,
-    single_kernel,
-):
-    internal_dt = dt * n_sub
-    t0 = -first * internal_dt
-    # The initial states, one per configuration, by vmap over the batched leaves (the defect's
-    # and the speed's; a parameter array such as Slip's phases is shared even if it happens to
-    # have B entries): the same code and bits as `_simulate`'s.
+    t0 = -grid.first * internal_dt
     n = model.n_dof
 
     def start(defect, shaft_rate):
@@ -437,32 +296,25 @@ def _simulate_batch(
         y0 = m.initial_state(m.cage_rate * t0)
         return y0.at[2 * n + 1].set(m.shaft_rate * t0).at[2 * n + 2].set(m.spin_rate * t0)
 
-    def axis(x):
-        return 0 if jnp.ndim(x) == 1 else None
+    def outputs(y0, ys):
+        return _outputs(y0, ys, internal_dt, n, grid.n_out, grid.first, grid.oversample)
 
-    y0 = jax.vmap(start, in_axes=(jax.tree.map(axis, model.defect), axis(model.shaft_rate)))(
-        model.defect, model.shaft_rate
-    )  # (B, state)
-    ys = integrate_rk4_batched(
-        model,
-        y0.T,
-        dt,
-        n_internal,
-        n_sub,
-        t0=t0,
-        checkpoint=checkpoint,
-        progress=progress,
-        progress_every=progress_every,
-        single_kernel=single_kernel,
-    )  # (n_internal, state, B)
+    batch = _batch_size(model)
+    if batch is None:
+        y0 = start(model.defect, model.shaft_rate)
+        ys = solver.integrate(model, y0, dt, grid.n_internal, grid.n_sub, t0=t0, progress=progress)
+        sim = outputs(y0, ys)
+        return _finish(sim, throw, grid, model.shaft_rate, dt)
+    # One initial state per configuration, by vmap over the batched leaves (the defect's and
+    # the speed's; a parameter array such as Slip's phases is shared even if it happens to
+    # have B entries): the same code and bits as one configuration's.
+    axes = jax.tree.map(lambda x: 0 if jnp.ndim(x) == 1 else None, (model.defect, model.shaft_rate))
+    y0 = jax.vmap(start, in_axes=axes)(model.defect, model.shaft_rate)  # (B, state)
+    ys = solver.integrate(model, y0.T, dt, grid.n_internal, grid.n_sub, t0=t0, progress=progress)
     # Post-processing per configuration, as under vmap (FFT convolutions along time).
-    sim = jax.vmap(
-        lambda y0, ys: _outputs(y0, ys, internal_dt, n, n_out, first, oversample),
-        in_axes=(0, 2),
-    )(y0, ys)
-    batch = y0.shape[0]
+    sim = jax.vmap(outputs, in_axes=(0, 2))(y0, ys)
     shaft_rate = jnp.broadcast_to(model.shaft_rate, (batch,))
-    return _finish(sim, throw, fs, shaft_rate, jnp.broadcast_to(dt, (batch,)), n_sub)
+    return _finish(sim, throw, grid, shaft_rate, jnp.broadcast_to(dt, (batch,)))
 
 
 def _outputs(y0, ys, internal_dt, n, n_out, first, oversample) -> dict:
@@ -494,14 +346,13 @@ def _outputs(y0, ys, internal_dt, n, n_out, first, oversample) -> dict:
     }
 
 
-def _finish(sim: dict, throw, fs, shaft_rate, dt, n_sub) -> Simulation:
+def _finish(sim: dict, throw, grid: _Grid, shaft_rate, dt) -> Simulation:
     if throw:
-        sim["signal"] = eqx.error_if(
-            sim["signal"],
-            ~sim["finite"],
-            "the simulated state is not finite: the solver step is too large for the contact "
-            "stiffness (try a smaller step_deg), or the load, depth or parameters are unphysical",
-        )
+        sim["signal"] = eqx.error_if(sim["signal"], ~sim["finite"], NOT_FINITE)
     return Simulation(
-        **sim, fs=fs, rpm=shaft_rate * (60.0 / (2.0 * jnp.pi)), dt=dt, n_substeps=n_sub
+        **sim,
+        fs=grid.fs,
+        rpm=shaft_rate * (60.0 / (2.0 * jnp.pi)),
+        dt=dt,
+        n_substeps=grid.n_sub,
     )

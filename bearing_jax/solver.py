@@ -1,80 +1,149 @@
-"""Integrators for the bearing model: fixed-step RK4 in `lax.scan`, and diffrax for reference.
+"""Integrators for the bearing model, as strategy objects for `simulate`'s `solver=`.
+
+- `RK4`: fixed-step classical RK4 in `lax.scan` (the default): an outer scan over internal
+  samples around an inner scan of sub-steps, for one configuration or a batch of them.
+- `Diffrax`: any diffrax solver, adaptive, for reference runs.
 
 Both return the state at the end of each internal sample interval, so the same
-post-processing (anti-aliasing and decimation, in `simulate`) serves both.
+post-processing (anti-aliasing and decimation, in `simulate`) serves both. A state of shape
+(state_size,) is one configuration; (state_size, B) is B configurations, the batch as the
+last (minor) axis (see `integrate_rk4`).
 """
 
 from __future__ import annotations
 
+import abc
 import math
-import os
-from collections.abc import Callable
 
 import diffrax
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import Array
-from jax.extend.core import Primitive
-from jax.interpreters import ad, batching, mlir
 
-try:  # experimental in jax 0.10: without it, the single-kernel loop is simply off
-    from jax.experimental.xla_metadata import set_xla_metadata
-except ImportError:  # pragma: no cover - other jax versions
-    set_xla_metadata = None
-
+from ._kernels import SINGLE_KERNEL_AVAILABLE, single_kernel_call
+from ._progress import ProgressMeter
 from .model import BearingModel, vector_field
 
 TWO_PI = 2.0 * math.pi
 
-# XLA:CPU runs every fusion of a loop body as a separate kernel, ~50-70 ns of dispatch each;
-# one RK4 step of this model is ~50 of them, so a single trajectory is bound by dispatch, not
-# arithmetic. A call tagged `xla_cpu_small_call` is instead compiled by XLA:CPU into one
-# kernel (the mechanism of its own small-while-loop hoisting pass), and `inlineable=false`
-# keeps XLA from inlining the call away first. The tag sits on the call alone (tagging the
-# ops inside it too leaves nested calls, which that kernel emitter rejects), only the CPU
-# lowering carries it, and `BEARING_JAX_SINGLE_KERNEL=0` (or `single_kernel=False`) turns it
-# off. It relies on XLA:CPU internals (jaxlib 0.10): tests/test_speed.py checks that the tag
-# still reaches the compiled program and that results are the same either way.
-_SINGLE_KERNEL_ATTRIBUTES = {"xla_cpu_small_call": "true", "inlineable": "false"}
+
+class AbstractSolver(eqx.Module):
+    """How `simulate` integrates the model from `y0` over `n_samples` internal samples of
+    `n_substeps` steps of `dt` (s) each, starting at time `t0` (s)."""
+
+    @abc.abstractmethod
+    def integrate(
+        self,
+        model: BearingModel,
+        y0: Array,
+        dt: Array,
+        n_samples: int,
+        n_substeps: int,
+        *,
+        t0: Array | float = 0.0,
+        progress: ProgressMeter | None = None,
+    ) -> Array:
+        """The states after each internal sample, shape (n_samples, *y0.shape), angles
+        wrapped to [0, 2 pi)."""
 
 
-# Reverse mode transposes the call into a new one that set_xla_metadata never saw. This
-# identity marks the call's inputs: transposed, it tags what produces their cotangents,
-# which is that transposed call, so the backward sweep is one kernel as well.
-_tag_cotangent_p = Primitive("bearing_jax_tag_cotangent")
-_tag_cotangent_p.def_impl(lambda x: x)
-_tag_cotangent_p.def_abstract_eval(lambda x: x)
-mlir.register_lowering(_tag_cotangent_p, lambda ctx, x: [x])
-batching.defvectorized(_tag_cotangent_p)
-ad.deflinear2(_tag_cotangent_p, lambda ct, x: [set_xla_metadata(ct, **_SINGLE_KERNEL_ATTRIBUTES)])
+class RK4(AbstractSolver):
+    """Fixed-step classical RK4 at the step `simulate` sets (0.01 deg of shaft rotation by
+    default); see `integrate_rk4`.
 
-
-def _tag_cotangent(x):
-    if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.inexact):
-        return _tag_cotangent_p.bind(x)
-    return x
-
-
-def single_kernel_default() -> bool:
-    """Whether `integrate_rk4` compiles each sample's sub-steps into one CPU kernel by default.
-
-    True unless the environment variable `BEARING_JAX_SINGLE_KERNEL` is "0" (read per call),
-    or this jax has no `jax.experimental.xla_metadata`.
+    Attributes:
+        single_kernel: compile each internal sample's sub-steps into one XLA:CPU kernel
+            (faster; other platforms ignore it; off where this jax cannot do it).
+        checkpoint: checkpoint each internal sample's sub-steps, so reverse-mode memory grows
+            with the number of internal samples, not with the number of steps.
+        unroll: sub-steps per iteration of the inner scan.
     """
-    if set_xla_metadata is None:
-        return False
-    return os.environ.get("BEARING_JAX_SINGLE_KERNEL", "1").strip().lower() not in ("0", "false")
+
+    single_kernel: bool = eqx.field(default=True, static=True)
+    checkpoint: bool = eqx.field(default=True, static=True)
+    unroll: int = eqx.field(default=1, static=True)
+
+    def integrate(self, model, y0, dt, n_samples, n_substeps, *, t0=0.0, progress=None):
+        return integrate_rk4(
+            model,
+            y0,
+            dt,
+            n_samples,
+            n_substeps,
+            t0=t0,
+            checkpoint=self.checkpoint,
+            unroll=self.unroll,
+            progress=progress,
+            single_kernel=self.single_kernel,
+        )
 
 
-def _single_kernel_call(fn: Callable, *args):
-    """`fn(*args)`, compiled into one kernel on XLA:CPU and as usual on other platforms."""
-    call = jax.jit(fn, inline=False)
+class Diffrax(AbstractSolver):
+    """An adaptive diffrax solver (e.g. `diffrax.Dopri8()`), for reference runs: errors are
+    controlled by a PID controller at `rtol`/`atol` (per state entry, SI units: positions
+    are ~1e-5 m, hence the small atol). The solver step `dt` only sets its first step; a
+    batch runs as `jax.vmap` over configurations.
 
-    def tagged(*args):
-        args = jax.tree.map(_tag_cotangent, args)
-        return set_xla_metadata(call(*args), **_SINGLE_KERNEL_ATTRIBUTES)
+    Attributes:
+        solver: the diffrax solver.
+        rtol, atol: relative and absolute tolerances.
+        max_steps: diffrax's step limit.
+    """
 
-    return jax.lax.platform_dependent(*args, cpu=tagged, default=fn)
+    solver: diffrax.AbstractSolver
+    rtol: float = eqx.field(default=1e-10, static=True)
+    atol: float = eqx.field(default=1e-14, static=True)
+    max_steps: int = eqx.field(default=10_000_000, static=True)
+
+    def integrate(self, model, y0, dt, n_samples, n_substeps, *, t0=0.0, progress=None):
+        sample_dt = dt * n_substeps
+
+        def one(model, y0):
+            return integrate_diffrax(
+                model,
+                y0,
+                sample_dt,
+                n_samples,
+                self.solver,
+                t0=t0,
+                rtol=self.rtol,
+                atol=self.atol,
+                max_steps=self.max_steps,
+            )
+
+        if y0.ndim == 1:
+            return one(model, y0)
+
+        # Only the defect and the speed carry one value per configuration; a parameter
+        # array (e.g. Slip's phases) is shared even if it happens to have B entries.
+        def configuration(defect, shaft_rate, y0):
+            m = eqx.tree_at(lambda m: (m.defect, m.shaft_rate), model, (defect, shaft_rate))
+            return one(m, y0)
+
+        axes = jax.tree.map(_batch_axis, (model.defect, model.shaft_rate))
+        return jax.vmap(configuration, in_axes=(*axes, 1), out_axes=2)(
+            model.defect, model.shaft_rate, y0
+        )
+
+
+def _batch_axis(x) -> int | None:
+    return 0 if jnp.ndim(x) == 1 else None
+
+
+def as_solver(solver: AbstractSolver | diffrax.AbstractSolver | None) -> AbstractSolver:
+    """`solver` as an `AbstractSolver`: None is `RK4()`, a bare diffrax solver is wrapped in
+    `Diffrax` with its default tolerances."""
+    if solver is None:
+        return RK4()
+    if isinstance(solver, AbstractSolver):
+        return solver
+    if isinstance(solver, diffrax.AbstractSolver):
+        return Diffrax(solver)
+    raise TypeError(
+        f"solver must be bearing_jax.RK4(), bearing_jax.Diffrax(...) or a diffrax solver, "
+        f"got {type(solver).__name__}"
+    )
 
 
 def _rk4(f, t, y, dt, args):
@@ -105,17 +174,26 @@ def integrate_rk4(
     t0: Array | float = 0.0,
     checkpoint: bool = True,
     unroll: int = 1,
-    progress: Callable[[int, int], None] | None = None,
-    progress_every: int = 1,
-    single_kernel: bool | None = None,
+    progress: ProgressMeter | None = None,
+    single_kernel: bool = True,
 ) -> Array:
     """Fixed-step RK4: `n_samples` outer steps of `n_substeps` RK4 steps of size `dt` (s).
 
-    Returns the states after each outer step, shape (n_samples, state_size), angles wrapped
-    to [0, 2 pi). With `checkpoint`, reverse-mode differentiation stores only the state at
-    each outer step and recomputes the sub-steps, so memory grows with `n_samples`, not
-    with the number of RK4 steps. `progress(k, n_samples)`, if given, is called from inside
-    the compiled loop every `progress_every` outer steps, with k outer steps done.
+    `y0` is one state, shape (state_size,), or B of them, shape (state_size, B). Returns the
+    states after each outer step, shape (n_samples, *y0.shape), angles wrapped to
+    [0, 2 pi). In the batched form each array leaf of `model` is either shared (a scalar, or
+    the shape it has for one configuration) or one value per configuration, shape (B,)
+    (e.g. the defect's width and depth, the shaft speed): the model code broadcasts ball
+    arrays (n_balls, B) against them; configuration b equals the run of its own model and
+    `y0[:, b]` to rounding. The batch is the innermost axis so that every CPU vector lane
+    is a configuration; under `jax.vmap` the batch would be the major axis and XLA:CPU would
+    vectorise each configuration's few balls instead (measured ~1.6x fewer ns per step and
+    configuration at B = 64).
+
+    With `checkpoint`, reverse-mode differentiation stores only the state at each outer
+    step and recomputes the sub-steps, so memory grows with `n_samples`, not with the
+    number of RK4 steps. `progress`, if given, is told of each outer step from inside the
+    compiled loop.
 
     For float32, the loop integrates deviations: positions from those of y0 (the ~1e-4 m
     static offset of the loaded shaft would swallow the ~1e-10 m increments of a step) and
@@ -124,97 +202,17 @@ def integrate_rk4(
     a drift of speed; folded in once per outer step, the rounding is a random walk of
     ~1e-5 rad per second instead).
 
-    With `single_kernel` (default: `single_kernel_default()`, on), XLA:CPU compiles the
-    `n_substeps` RK4 steps of each outer step into one kernel instead of ~50 kernels per step
-    (2-3x faster for one trajectory, 3-10x for gradients; the same arithmetic, results agree
-    to rounding). Forward and reverse mode (`jax.jvp`, `jax.grad`) keep their sweeps in single
-    kernels too. Other platforms ignore it.
-
-    `integrate_rk4_batched` runs many configurations at once, batch-minor.
-    """
-    return _integrate_rk4(
-        model,
-        y0,
-        dt,
-        n_samples,
-        n_substeps,
-        t0=t0,
-        checkpoint=checkpoint,
-        unroll=unroll,
-        progress=progress,
-        progress_every=progress_every,
-        single_kernel=single_kernel,
-    )
-
-
-def integrate_rk4_batched(
-    model: BearingModel,
-    y0: Array,
-    dt: Array,
-    n_samples: int,
-    n_substeps: int,
-    *,
-    t0: Array | float = 0.0,
-    checkpoint: bool = True,
-    unroll: int = 1,
-    progress: Callable[[int, int], None] | None = None,
-    progress_every: int = 1,
-    single_kernel: bool | None = None,
-) -> Array:
-    """`integrate_rk4` for B configurations at once, with the batch as the last (minor) axis.
-
-    `y0` has shape (state_size, B); each array leaf of `model` is either shared (a scalar,
-    or the shape it has for one configuration) or one value per configuration, shape (B,)
-    (e.g. the defect's width and depth, the shaft speed): the model code broadcasts ball
-    arrays (n_balls, B) against them. The step `dt` (s), `t0` (s), `n_samples` and
-    `n_substeps` are shared. Returns shape (n_samples, state_size, B); configuration b
-    equals `integrate_rk4` of its own model and `y0[:, b]` to rounding.
-
-    Why not `jax.vmap(integrate_rk4)`: vmap puts the batch on the major axis (state
-    (B, state_size), balls (B, n_balls)), so XLA:CPU vectorises each configuration's 9
-    balls (two 4-lane vectors and a masked remainder) and not the configurations; here the
-    innermost axis is the batch, so every vector lane is a configuration (measured ~1.6x
-    fewer ns per step and configuration at B = 64). The single-kernel treatment, the
-    checkpointing, float32 deviations and differentiation (forward and reverse) are those of
-    `integrate_rk4`.
+    With `single_kernel`, XLA:CPU compiles the `n_substeps` RK4 steps of each outer step
+    into one kernel instead of ~50 kernels per step (2-3x faster for one trajectory, 3-10x
+    for gradients; the same arithmetic, results agree to rounding). Forward and reverse
+    mode keep their sweeps in single kernels too. Other platforms ignore it.
     """
     y0 = jnp.asarray(y0)
-    if y0.ndim != 2 or y0.shape[0] != model.state_size:
+    if y0.ndim not in (1, 2) or y0.shape[0] != model.state_size:
         raise ValueError(
-            f"integrate_rk4_batched: y0 must have shape (state_size={model.state_size}, B), "
-            f"got {y0.shape}"
+            f"integrate_rk4: y0 must have shape (state_size={model.state_size},) or "
+            f"(state_size, B), got {y0.shape}"
         )
-    return _integrate_rk4(
-        model,
-        y0,
-        dt,
-        n_samples,
-        n_substeps,
-        t0=t0,
-        checkpoint=checkpoint,
-        unroll=unroll,
-        progress=progress,
-        progress_every=progress_every,
-        single_kernel=single_kernel,
-    )
-
-
-def _integrate_rk4(
-    model,
-    y0,
-    dt,
-    n_samples,
-    n_substeps,
-    *,
-    t0,
-    checkpoint,
-    unroll,
-    progress,
-    progress_every,
-    single_kernel,
-):
-    """`integrate_rk4` for a state of shape (state_size, *batch): the entries run along axis
-    0 and every operation below acts on whole rows, so trailing batch axes just come along."""
     n = model.n_dof
     dt = jnp.asarray(dt, dtype=y0.dtype)
     t0 = jnp.asarray(t0, dtype=y0.dtype)
@@ -225,9 +223,7 @@ def _integrate_rk4(
     # tangents through every step (measured, 1 s simulated: jax.jacfwd by width and depth
     # 3.45x -> 2.57x the forward run's time, jax.grad 4.47x -> 4.14x).
     origin = jnp.concatenate([y0[:n], jnp.zeros_like(y0[n : 2 * n])])
-    if single_kernel is None:
-        single_kernel = single_kernel_default()
-    single_kernel = single_kernel and set_xla_metadata is not None
+    single_kernel = single_kernel and SINGLE_KERNEL_AVAILABLE
 
     def advance(z, angles, origin, start, t0, dt, model):
         """`n_substeps` RK4 steps of the deviation `z` (positions, velocities) from `origin`,
@@ -251,17 +247,13 @@ def _integrate_rk4(
     def sample(carry, k):
         z, angles = carry
         args = (z, angles, origin, k * n_substeps, t0, dt, model)
-        z, turned = _single_kernel_call(steps, *args) if single_kernel else steps(*args)
+        z, turned = single_kernel_call(steps, *args) if single_kernel else steps(*args)
         return z, jnp.mod(angles + turned, TWO_PI)
 
     def outer(carry, k):
         carry = sample(carry, k)
         if progress is not None:
-            jax.lax.cond(
-                k % progress_every == 0,
-                lambda: jax.debug.callback(progress, k + 1, n_samples),
-                lambda: None,
-            )
+            progress.step(k, n_samples)
         z, angles = carry
         return carry, jnp.concatenate([z + origin, angles])
 

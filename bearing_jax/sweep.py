@@ -106,7 +106,8 @@ from .geometry import BearingGeometry, fault_frequencies
 from .geometry import bearing as _geometry
 from .model import ModelParameters
 from .signal import crest_factor, envelope_spectrum, harmonics, kurtosis, rms
-from .simulate import DEFAULT_STEP_DEG, simulate_batch
+from .simulate import DEFAULT_STEP_DEG
+from .simulate import simulate as simulate_batch
 
 __all__ = [
     "FAULTS",

@@ -13,11 +13,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 import jax
-import numpy as np
 
-import bearing_jax as bj
-from bearing_jax.simulate import solver_step
-from bearing_jax.solver import single_kernel_default
+# The benchmarks time float64 by default under their own jit, so they run with x64 on (the
+# library itself changes no global setting).
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+import bearing_jax as bj  # noqa: E402
+from bearing_jax._kernels import SINGLE_KERNEL_AVAILABLE  # noqa: E402
+from bearing_jax.simulate import solver_step  # noqa: E402
 
 RPM = 1750.0
 STEP_DEG = 0.01
@@ -59,7 +64,7 @@ def machine() -> dict:
         "bearing_jax": bj.__version__,
         "device": f"{device.platform}:{device.device_kind}",
         "x64": bool(jax.config.jax_enable_x64),
-        "single_kernel": single_kernel_default(),
+        "single_kernel": SINGLE_KERNEL_AVAILABLE,
     }
 
 

@@ -42,7 +42,8 @@ def main(argv=None) -> dict:
     kw = dict(rpm=C.RPM, duration=duration, fs=C.FS, settle=0.0, step_rpm=C.RPM)
 
     def loss(width, depth, checkpoint=True):
-        sim = bj.simulate(bj.OuterRaceDefect(width, depth), checkpoint=checkpoint, **kw)
+        solver = bj.RK4(checkpoint=checkpoint)
+        sim = bj.simulate(bj.OuterRaceDefect(width, depth), solver=solver, **kw)
         return jnp.mean(sim.signal**2)
 
     x = (jnp.asarray(C.WIDTH), jnp.asarray(C.DEPTH))

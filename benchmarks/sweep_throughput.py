@@ -1,7 +1,7 @@
 """Batched throughput: width/depth configurations at once, per configuration.
 
 float64, 1750 rpm, 0.01 deg step, outer-race defects on a width x depth grid (64 by
-default). Measured in the same run, interleaved: `simulate_batch` (the batch-minor loop that
+default). Measured in the same run, interleaved: `simulate` of a batch (the batch-minor loop that
 `sweep` uses, with and without 512-bit vectors), `simulate` vmapped (single-kernel CPU loop
 on and off, and float32), one trajectory of `simulate`, and the numba RK4 loop (softplus and
 hard max; one configuration per run, so its rate per configuration is its plain rate).
@@ -44,7 +44,8 @@ def main(argv=None) -> dict:
 
     def signal(width, depth, dtype, single_kernel=True):
         defect = bj.OuterRaceDefect(width, depth)
-        return bj.simulate(defect, dtype=dtype, single_kernel=single_kernel, **kw).signal
+        solver = bj.RK4(single_kernel=single_kernel)
+        return bj.simulate(defect, dtype=dtype, solver=solver, **kw).signal
 
     def batched(dtype, single_kernel=True):
         return jax.jit(jax.vmap(lambda w, d: signal(w, d, dtype, single_kernel)))
@@ -58,7 +59,7 @@ def main(argv=None) -> dict:
         options = {} if vector_width is None else {"xla_cpu_prefer_vector_width": vector_width}
 
         def run(w, d):
-            sim = bj.simulate_batch(bj.OuterRaceDefect(w, d), dtype=jnp.float64, **kw)
+            sim = bj.simulate(bj.OuterRaceDefect(w, d), dtype=jnp.float64, **kw)
             return sim.signal
 
         return jax.jit(run, compiler_options=options)
@@ -76,14 +77,14 @@ def main(argv=None) -> dict:
         assert err < 1e-10 * np.max(np.abs(check)), f"batch-minor and vmap differ: {err:.3g}"
 
     fns = {
-        f"simulate_batch {n_configs} f64": lambda: C.block(minor(w64, d64)),
-        f"simulate_batch {n_configs} f64 512-bit": lambda: C.block(minor512(w64, d64)),
+        f"batched simulate {n_configs} f64": lambda: C.block(minor(w64, d64)),
+        f"batched simulate {n_configs} f64 512-bit": lambda: C.block(minor512(w64, d64)),
         f"vmap {n_configs} f64": lambda: C.block(f64(w64, d64)),
         f"vmap {n_configs} f64 per-op kernels": lambda: C.block(f64_per_op(w64, d64)),
         f"vmap {n_configs} f32": lambda: C.block(f32(w32, d32)),
         "single trajectory f64": lambda: C.block(one(w64[0], d64[0])),
     }
-    configs = {k: (n_configs if k.startswith(("vmap", "simulate_batch")) else 1) for k in fns}
+    configs = {k: (n_configs if k.startswith(("vmap", "batched")) else 1) for k in fns}
     n_sub, dt = solver_step(C.RPM, C.FS, C.STEP_DEG, C.OVERSAMPLE)
     n_samples = int(round(duration * C.FS * C.OVERSAMPLE)) + 2 * 24 * C.OVERSAMPLE
     steps = n_samples * n_sub  # per configuration, as simulate runs them
@@ -126,7 +127,7 @@ def main(argv=None) -> dict:
     print(f"\n{duration:g} s simulated per configuration, median of {repeats} (interleaved):")
     print(C.table(rows, header))
     best_f64 = min(
-        v for k, v in per_config.items() if k.startswith(("vmap", "simulate_batch")) and "f64" in k
+        v for k, v in per_config.items() if k.startswith(("vmap", "batched")) and "f64" in k
     )
     target = ref is not None and ref / best_f64 >= 30.0
     print(f"target (best batched f64 >= 30x the numba loop's rate per configuration): {target}")

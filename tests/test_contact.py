@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import bearing_jax as bj
+from bearing_jax._kernels import sin_cos
 from bearing_jax.contact import race_contact_constants, smooth_max0, three_halves_power
-from bearing_jax.model import sin_cos
 
 
 def test_hertz_constant_6205_near_physics_notes():

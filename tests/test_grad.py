@@ -48,7 +48,9 @@ def test_forward_and_reverse_mode_agree(reverse_grads):
 
 
 def test_checkpointing_does_not_change_gradients(reverse_grads):
-    plain = jax.jit(jax.grad(lambda w: energy(w, DEPTH, RPM, checkpoint=False)))(WIDTH)
+    plain = jax.jit(jax.grad(lambda w: energy(w, DEPTH, RPM, solver=bj.RK4(checkpoint=False))))(
+        WIDTH
+    )
     assert float(plain) == pytest.approx(float(reverse_grads[0]), rel=1e-10)
 
 

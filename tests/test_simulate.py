@@ -1,5 +1,6 @@
 """End-to-end checks of `simulate` with an independent (scipy) envelope analysis."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -155,5 +156,13 @@ def test_non_finite_state_is_reported():
     kw = dict(rpm=RPM, duration=0.05, fs=2000.0, params=params, step_deg=1.0)
     sim = bj.simulate(None, throw=False, **kw)
     assert not bool(sim.finite)
-    with pytest.raises(Exception, match="not finite"):
+    with pytest.raises(bj.SimulationError, match="smaller step_deg"):
         bj.simulate(None, **kw)
+
+    # Under the caller's jit the same check travels inside the computation.
+    def traced(load):
+        run = dict(kw, params=bj.ModelParameters(hertz=1e16, load=load))
+        return bj.simulate(None, **run).signal
+
+    with pytest.raises(Exception, match="smaller step_deg"):
+        jax.block_until_ready(jax.jit(traced)(1000.0))

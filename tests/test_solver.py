@@ -13,7 +13,7 @@ KW = dict(rpm=1750.0, duration=0.05, fs=12_000.0, settle=0.0)
 
 @pytest.fixture(scope="module")
 def dopri8():
-    return bj.simulate(DEFECT, solver=diffrax.Dopri8(), rtol=1e-12, atol=1e-16, **KW)
+    return bj.simulate(DEFECT, solver=bj.Diffrax(diffrax.Dopri8(), rtol=1e-12, atol=1e-16), **KW)
 
 
 def _rel(a, b):
