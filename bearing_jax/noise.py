@@ -1,8 +1,9 @@
 """Sensor noise: white Gaussian noise added to a simulated measurement.
 
-A simulation is noise-free; a real accelerometer channel is not (CWRU's healthy record 97 carries
-about 0.07 g rms of background, physics.md). `add_sensor_noise` adds seeded white Gaussian noise,
-either at a signal-to-noise ratio relative to the signal's own rms or at an absolute rms.
+A simulation is noise-free; a real accelerometer channel is not (the healthy record 97 of the CWRU
+bearing data center carries about 0.07 g rms of background; docs/model.md). `add_sensor_noise` adds
+seeded white Gaussian noise, either at a signal-to-noise ratio relative to the signal's own rms or
+at an absolute rms.
 """
 
 from __future__ import annotations

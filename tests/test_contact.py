@@ -9,7 +9,8 @@ from bearing_jax.model import sin_cos
 
 
 def test_hertz_constant_6205_near_physics_notes():
-    # physics.md: K_inner ~ 2.6e10, K_outer ~ 2.7e10, series ~ 9.4e9 N/m^1.5 for the 6205.
+    # Eq. (6) with Hamrock & Brewe (1983), E = 208 GPa, nu = 0.3, conformity 0.52 (docs/model.md):
+    # K_inner ~ 2.6e10, K_outer ~ 2.7e10, series ~ 9.4e9 N/m^1.5 for the 6205.
     k_in, k_out = race_contact_constants(bj.bearing("6205"))
     assert k_in == pytest.approx(2.6e10, rel=0.03)
     assert k_out == pytest.approx(2.7e10, rel=0.03)
@@ -17,7 +18,7 @@ def test_hertz_constant_6205_near_physics_notes():
 
 
 def test_hertz_constant_6203_near_circulating_value():
-    # The 8.753e9 of 4-DOF codes matches the smaller 6203 (physics.md).
+    # The 8.753e9 of public 4-DOF codes of the CWRU rig matches the smaller 6203 (docs/model.md).
     assert bj.hertz_constant(bj.bearing("6203")) == pytest.approx(8.753e9, rel=0.03)
 
 

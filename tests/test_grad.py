@@ -86,7 +86,7 @@ def test_no_recompilation_when_physics_changes(monkeypatch):
 
 
 def test_gradient_finite_with_balls_out_of_contact():
-    # physics.md's contact trap: with no load, no ball touches. The gradient must then be
+    # The contact trap (docs/model.md): with no load, no ball touches. The gradient must then be
     # exactly zero (not NaN), as the underflowed softplus contact predicts.
     params = bj.ModelParameters(load=0.0, clearance=20e-6)
 

@@ -7,7 +7,7 @@ import bearing_jax as bj
 
 
 def test_default_parameters_form_a_load_zone():
-    # physics.md's contact trap: the defaults must put balls in contact, around 6 o'clock.
+    # The contact trap (docs/model.md): the defaults must put balls in contact, around 6 o'clock.
     model = bj.BearingModel.build(rpm=1750.0)
     for cage in np.linspace(0.0, 2 * np.pi / 9, 7):
         y = model.initial_state(cage)
