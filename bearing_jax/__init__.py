@@ -25,11 +25,11 @@ from .geometry import FaultFrequencies as FaultFrequencies
 from .geometry import bearing as bearing
 from .geometry import fault_frequencies as fault_frequencies
 from .model import BearingModel as BearingModel
-from .model import ModelParameters as ModelParameters
-from .model import Resonator as Resonator
-from .model import Slip as Slip
 from .model import vector_field as vector_field
 from .noise import add_sensor_noise as add_sensor_noise
+from .parameters import ModelParameters as ModelParameters
+from .parameters import Resonator as Resonator
+from .parameters import Slip as Slip
 from .simulate import Simulation as Simulation
 from .simulate import SimulationError as SimulationError
 from .simulate import simulate as simulate

@@ -63,7 +63,7 @@ def hertz_constant(geometry: BearingGeometry) -> Array:
     """Combined load-deflection constant K of one ball between both races (N/m^1.5).
 
     The two contacts act in series: delta = delta_i + delta_o with F = K_j delta_j^1.5, so
-    K = (K_i^(-2/3) + K_o^(-2/3))^(-3/2). About 9.4e9 for the 6205 (physics.md).
+    K = (K_i^(-2/3) + K_o^(-2/3))^(-3/2). 9.41e9 for the 6205 (docs/model.md).
     """
     k_inner, k_outer = race_contact_constants(geometry)
     return (k_inner ** (-2.0 / 3.0) + k_outer ** (-2.0 / 3.0)) ** -1.5

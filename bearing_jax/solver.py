@@ -33,19 +33,10 @@ class AbstractSolver(eqx.Module):
     `n_substeps` steps of `dt` (s) each, starting at time `t0` (s)."""
 
     @abc.abstractmethod
-    def integrate(
-        self,
-        model: BearingModel,
-        y0: Array,
-        dt: Array,
-        n_samples: int,
-        n_substeps: int,
-        *,
-        t0: Array | float = 0.0,
-        progress: ProgressMeter | None = None,
-    ) -> Array:
+    def integrate(self, model, y0, dt, n_samples, n_substeps, *, t0=0.0, progress=None) -> Array:
         """The states after each internal sample, shape (n_samples, *y0.shape), angles
-        wrapped to [0, 2 pi)."""
+        wrapped to [0, 2 pi). `model` is a `BearingModel`, `y0` its state (state_size,) or
+        (state_size, B), `progress` an optional `ProgressMeter`."""
 
 
 class RK4(AbstractSolver):

@@ -8,7 +8,7 @@ from bearing_jax._kernels import sin_cos
 from bearing_jax.contact import race_contact_constants, smooth_max0, three_halves_power
 
 
-def test_hertz_constant_6205_near_physics_notes():
+def test_hertz_constant_6205_near_published_values():
     # Eq. (6) with Hamrock & Brewe (1983), E = 208 GPa, nu = 0.3, conformity 0.52 (docs/model.md):
     # K_inner ~ 2.6e10, K_outer ~ 2.7e10, series ~ 9.4e9 N/m^1.5 for the 6205.
     k_in, k_out = race_contact_constants(bj.bearing("6205"))

@@ -10,7 +10,7 @@ import pytest
 
 import bearing_jax as bj
 
-simulate_module = importlib.import_module("bearing_jax.simulate")
+solver_module = importlib.import_module("bearing_jax.solver")
 KW = dict(duration=0.02, fs=12_000.0, step_rpm=1750.0, settle=0.005)
 WIDTH, DEPTH, RPM = 0.356e-3, 3e-6, 1750.0
 
@@ -70,13 +70,13 @@ def test_vmap_equals_loop_and_jit_equals_eager():
 
 def test_no_recompilation_when_physics_changes(monkeypatch):
     traces = []
-    original = simulate_module.integrate_rk4
+    original = solver_module.integrate_rk4
 
     def counting(*args, **kwargs):
         traces.append(1)
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(simulate_module, "integrate_rk4", counting)
+    monkeypatch.setattr(solver_module, "integrate_rk4", counting)
     kw = dict(duration=0.01, fs=12_000.0, step_rpm=1800.0)
     for width, depth, rpm in [
         (0.2e-3, 1e-6, 1700.0),
