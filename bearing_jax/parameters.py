@@ -8,10 +8,13 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
+
+from ._checks import NON_NEGATIVE, POSITIVE, Rule, check
 
 
 class Resonator(eqx.Module):
@@ -32,6 +35,9 @@ class Resonator(eqx.Module):
     frequency_hz: ArrayLike = 3500.0
     damping_ratio: ArrayLike = 0.05
     mass: ArrayLike = 1.0
+
+    def __check_init__(self):
+        _check_fields(self, _RESONATOR_RULES, concrete_only=True)
 
     @property
     def stiffness(self) -> Array:
@@ -116,3 +122,49 @@ class ModelParameters(eqx.Module):
     contact_smoothing: ArrayLike = 5e-8
     resonator: Resonator | None = None
     slip: Slip | None = None
+
+    def __check_init__(self):
+        _check_fields(self, _PARAMETER_RULES, concrete_only=True)
+
+    def checked(self) -> ModelParameters:
+        """These parameters with every field checked against its rule: a ValueError for a
+        concrete value out of range, `eqx.error_if` on a traced one (raised at run time)."""
+        params = _check_fields(self, _PARAMETER_RULES, concrete_only=False)
+        if self.resonator is not None:
+            resonator = _check_fields(self.resonator, _RESONATOR_RULES, concrete_only=False)
+            params = eqx.tree_at(lambda p: p.resonator, params, resonator)
+        return params
+
+
+_PARAMETER_RULES: dict[str, Rule] = {
+    "inner_mass": POSITIVE,
+    "outer_mass": POSITIVE,
+    "shaft_stiffness": POSITIVE,
+    "shaft_damping": NON_NEGATIVE,
+    "housing_stiffness_x": POSITIVE,
+    "housing_stiffness_y": POSITIVE,
+    "housing_damping_x": NON_NEGATIVE,
+    "housing_damping_y": NON_NEGATIVE,
+    "load": NON_NEGATIVE,
+    "clearance": NON_NEGATIVE,  # a preload (negative clearance) is not modelled
+    "hertz": POSITIVE,
+    "contact_smoothing": POSITIVE,
+}
+_RESONATOR_RULES: dict[str, Rule] = {
+    "frequency_hz": POSITIVE,
+    "damping_ratio": NON_NEGATIVE,
+    "mass": POSITIVE,
+}
+
+
+def _check_fields(module: eqx.Module, rules: dict[str, Rule], *, concrete_only: bool):
+    """`module` with the fields named in `rules` checked (`_checks.check`); None fields are
+    skipped, and traced ones too if `concrete_only` (`__check_init__` cannot replace them)."""
+    for name, rule in rules.items():
+        value = getattr(module, name)
+        if value is None or (concrete_only and isinstance(value, jax.core.Tracer)):
+            continue
+        checked = check(name, value, rule)
+        if checked is not value:
+            module = eqx.tree_at(lambda m, name=name: getattr(m, name), module, checked)
+    return module

@@ -14,9 +14,11 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._checks import NON_NEGATIVE, POSITIVE, Rule, at_most, check
 from ._precision import float64_by_default, traced
 from ._progress import reporting
 from .antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH, decimate
+from .contact import hertz_constant
 from .defects import AbstractDefect, NoDefect
 from .geometry import BearingGeometry, bearing
 from .model import BearingModel, ModelParameters
@@ -25,6 +27,9 @@ from .solver import AbstractSolver, as_solver
 DEFAULT_STEP_DEG = 0.01  # the paper's step: 0.01 deg of shaft rotation
 DEFAULT_SETTLE = 0.01  # s simulated and dropped before the first output sample
 DTYPES = (jnp.float32, jnp.float64)  # what the solver supports
+# Hertz's contact theory holds for deflections small against the ball: a load that would
+# press one ball this fraction of its diameter into the races is refused.
+MAX_CONTACT_DEFLECTION = 0.02
 
 
 class SimulationError(RuntimeError):
@@ -230,7 +235,6 @@ def _prepare(
             raise ValueError("rpm is traced: pass step_rpm (a Python float) to fix the step count")
         step_rpm = float(np.max(np.asarray(rpm)))  # the fastest of a batch
     step_rpm = _check_positive("step_rpm", step_rpm)
-    _check_defect_fits(defect, geometry)
 
     n_sub, dt = solver_step(step_rpm, fs, step_deg, oversample)
     requested_dt = step_deg / 360.0 / (step_rpm / 60.0)
@@ -244,7 +248,7 @@ def _prepare(
     first = max(guard + 1, math.ceil(settle * fs * oversample))
     n_internal = first + oversample * (n_out - 1) + guard + 1
 
-    model = BearingModel.build(defect, rpm, geometry, params)
+    model = _checked_model(BearingModel.build(defect, rpm, geometry, params))
     _batch_size(model)
     # Every physical float becomes an array, so it is traced: no recompilation when a width,
     # depth or speed changes.
@@ -268,19 +272,45 @@ def _batch_size(model: BearingModel) -> int | None:
     return next(iter(shapes))[0]
 
 
-def _check_defect_fits(defect: AbstractDefect, geometry: BearingGeometry) -> None:
-    if isinstance(defect, NoDefect):
-        return
-    if isinstance(defect.width, jax.core.Tracer):
-        return
-    width = float(np.max(np.asarray(defect.width)))  # the widest of a batch
-    span = width / float(defect.race_radius(geometry))
-    if span >= geometry.ball_spacing:
-        spacing_mm = geometry.ball_spacing * float(defect.race_radius(geometry)) * 1e3
-        raise ValueError(
-            f"defect width {width * 1e3:.3g} mm is wider than the ball spacing on its race "
-            f"({spacing_mm:.3g} mm for the {geometry.name}): two balls would sit in it at once"
+def _checked_model(model: BearingModel) -> BearingModel:
+    """`model` with its physics checked (`_checks.check`): a ValueError now for a concrete
+    value out of range, an `eqx.error_if` for a traced one (the same message at run time)."""
+    g, defect, p = model.geometry, model.defect, model.params
+    if not isinstance(defect, NoDefect):
+        radius = float(defect.race_radius(g))
+        spacing = g.ball_spacing * radius
+        narrower = Rule(
+            lambda x, xp: x < spacing,
+            f"narrower than the ball spacing on its race ({spacing * 1e3:.3g} mm for the "
+            f"{g.name}: two balls would sit in it at once)",
         )
+        width = check("defect width", defect.width, POSITIVE, unit="m")
+        width = check("defect width", width, narrower, unit="m")
+        ball = float(g.ball_radius)
+        reachable = at_most(ball, f"at most the ball radius ({ball * 1e3:.3g} mm)")
+        depth = check("defect depth", defect.depth, NON_NEGATIVE, unit="m")
+        depth = check("defect depth", depth, reachable, unit="m")
+        model = eqx.tree_at(lambda m: (m.defect.width, m.defect.depth), model, (width, depth))
+    model = eqx.tree_at(
+        lambda m: m.shaft_rate,
+        model,
+        check("rpm", model.shaft_rate, POSITIVE, unit="rad/s of shaft speed"),
+    )
+    model = eqx.tree_at(lambda m: m.params, model, p.checked())
+    with jax.ensure_compile_time_eval():  # the Hertz constant of a preset is concrete
+        hertz = hertz_constant(g) if p.hertz is None else p.hertz
+        limit = hertz * (MAX_CONTACT_DEFLECTION * g.ball_diameter) ** 1.5
+    if not traced(limit):
+        limit = float(limit)  # a Python float, so that comparing with it stages nothing
+    shown = "the limit" if traced(limit) else f"{limit:.3g} N"
+    heavy = Rule(
+        lambda x, xp: xp.isfinite(x) & (x <= limit),
+        f"at most {shown} for the {g.name} (it would press one ball "
+        f"{MAX_CONTACT_DEFLECTION:.0%} of its diameter into the races, beyond Hertz contact "
+        "theory)",
+    )
+    load = check("load", model.params.load, heavy, unit="N")
+    return eqx.tree_at(lambda m: m.params.load, model, load)
 
 
 @eqx.filter_jit

@@ -166,3 +166,55 @@ def test_non_finite_state_is_reported():
 
     with pytest.raises(Exception, match="smaller step_deg"):
         jax.block_until_ready(jax.jit(traced)(1000.0))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(inner_mass=-5.5), "inner_mass must be a positive"),
+        (dict(clearance=-1e-3), "clearance must be a non-negative"),
+        (dict(shaft_stiffness=float("nan")), "shaft_stiffness"),
+    ],
+)
+def test_unphysical_parameters_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        bj.ModelParameters(**kwargs)
+    with pytest.raises(ValueError, match="frequency_hz"):
+        bj.Resonator(frequency_hz=-1.0)
+
+
+def test_unphysical_load_and_depth_are_refused():
+    run = dict(rpm=RPM, duration=0.01, fs=FS)
+    with pytest.raises(ValueError, match="load must be at most .* N for the 6205"):
+        bj.simulate(bj.OuterRaceDefect(0.356e-3, 3e-6), params=bj.ModelParameters(load=1e8), **run)
+    with pytest.raises(ValueError, match="defect depth must be at most the ball radius"):
+        bj.simulate(bj.OuterRaceDefect(0.356e-3, 1.0), **run)
+
+
+@pytest.mark.parametrize("width", [-3e-4, 0.0, 50e-3, float("nan")])
+def test_defect_checks_hold_under_jit(width):
+    """A traced width cannot be checked while tracing: the same rule is checked at run time."""
+    run = jax.jit(lambda w: bj.simulate(bj.OuterRaceDefect(w, 3e-6), rpm=RPM, duration=0.01).signal)
+    with pytest.raises(Exception, match="defect width must be"):
+        jax.block_until_ready(run(width))
+
+
+@pytest.mark.parametrize("rpm", [-1750.0, 0.0])
+def test_speed_checks_hold_under_jit(rpm):
+    run = jax.jit(
+        lambda r: bj.simulate(bj.OuterRaceDefect(3e-4, 3e-6), rpm=r, step_rpm=RPM, duration=0.01)
+    )
+    with pytest.raises(Exception, match="rpm must be a positive"):
+        jax.block_until_ready(run(rpm).signal)
+
+
+def test_valid_values_pass_the_run_time_checks():
+    run = jax.jit(lambda w: bj.simulate(bj.OuterRaceDefect(w, 3e-6), rpm=RPM, duration=0.01).signal)
+    eager = bj.simulate(bj.OuterRaceDefect(3e-4, 3e-6), rpm=RPM, duration=0.01).signal
+    np.testing.assert_allclose(np.asarray(run(3e-4)), np.asarray(eager), rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float16, jnp.int32, jnp.complex64])
+def test_unsupported_dtypes_are_refused(dtype):
+    with pytest.raises(ValueError, match="dtype must be jnp.float32 or jnp.float64"):
+        bj.simulate(bj.OuterRaceDefect(3e-4, 3e-6), rpm=RPM, duration=0.01, dtype=dtype)

@@ -16,8 +16,7 @@ from typing import NamedTuple
 import numpy as np
 from jax.typing import ArrayLike
 
-from ..defects import AbstractDefect, BallDefect, InnerRaceDefect, NoDefect, OuterRaceDefect
-from ..defects import FAULTS
+from ..defects import FAULTS, AbstractDefect, BallDefect, InnerRaceDefect, NoDefect, OuterRaceDefect
 from ..geometry import BearingGeometry, FaultFrequencies, fault_frequencies
 from ..geometry import bearing as _geometry
 from ..signal import envelope_spectrum
