@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -30,6 +31,12 @@ DTYPES = (jnp.float32, jnp.float64)  # what the solver supports
 # Hertz's contact theory holds for deflections small against the ball: a load that would
 # press one ball this fraction of its diameter into the races is refused.
 MAX_CONTACT_DEFLECTION = 0.02
+# The coarsest step whose accuracy is measured (envelope lines within 1e-3 of Dopri8 at
+# 0.22 deg: benchmarks/README.md); a coarser one runs with a warning.
+MAX_MEASURED_STEP_DEG = 0.22
+# The anti-aliasing filter spans 2 HALF_LENGTH + 1 output samples: a shorter output is
+# shorter than the filter's own response, so it is refused.
+MIN_OUTPUT_SAMPLES = 2 * HALF_LENGTH + 1
 
 
 class SimulationError(RuntimeError):
@@ -244,6 +251,18 @@ def _prepare(
             f"step_deg = {step_deg:g} and {step_rpm:g} rpm): lower fs or step_deg"
         )
     n_out = max(1, round(duration * fs))
+    if n_out < MIN_OUTPUT_SAMPLES:
+        raise ValueError(
+            f"duration = {duration:g} s gives {n_out} samples at fs = {fs:g} Hz: at least "
+            f"{MIN_OUTPUT_SAMPLES} are needed (duration >= {MIN_OUTPUT_SAMPLES / fs:.3g} s)"
+        )
+    if step_deg > MAX_MEASURED_STEP_DEG:
+        warnings.warn(
+            f"step_deg = {step_deg:g} is coarser than {MAX_MEASURED_STEP_DEG} deg, the coarsest "
+            "step whose accuracy is measured (docs/solver.md): the signal may be far from the "
+            "converged one",
+            stacklevel=3,
+        )
     guard = HALF_LENGTH * oversample
     first = max(guard + 1, math.ceil(settle * fs * oversample))
     n_internal = first + oversample * (n_out - 1) + guard + 1

@@ -136,6 +136,7 @@ def test_outputs_have_sensor_rate_and_units():
         (dict(duration=float("nan")), "duration"),
         (dict(fs=5e6), "fs"),
         (dict(step_deg=0.0), "step_deg"),
+        (dict(duration=1e-9), "at least 49 are needed"),
     ],
 )
 def test_bad_arguments(kwargs, match):
@@ -218,3 +219,8 @@ def test_valid_values_pass_the_run_time_checks():
 def test_unsupported_dtypes_are_refused(dtype):
     with pytest.raises(ValueError, match="dtype must be jnp.float32 or jnp.float64"):
         bj.simulate(bj.OuterRaceDefect(3e-4, 3e-6), rpm=RPM, duration=0.01, dtype=dtype)
+
+
+def test_a_step_coarser_than_measured_warns():
+    with pytest.warns(UserWarning, match="coarser than 0.22 deg"):
+        bj.simulate(bj.OuterRaceDefect(3e-4, 3e-6), rpm=RPM, duration=0.05, fs=1000.0, step_deg=10)
