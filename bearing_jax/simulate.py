@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import warnings
 from collections.abc import Callable
 from typing import NamedTuple
@@ -37,6 +38,13 @@ MAX_MEASURED_STEP_DEG = 0.22
 # The anti-aliasing filter spans 2 HALF_LENGTH + 1 output samples: a shorter output is
 # shorter than the filter's own response, so it is refused.
 MIN_OUTPUT_SAMPLES = 2 * HALF_LENGTH + 1
+# Runs above this many RK4 steps per configuration (about 7 minutes at the measured 0.4 us a
+# step on one CPU core) are refused unless `max_steps` is raised: a slip of a unit (an rpm of
+# 1e7, a step of 1e-6 deg) should not run for hours.
+DEFAULT_MAX_STEPS = 10**9
+# An estimate of the bytes a run holds per internal sample and state entry: the states, their
+# decimated outputs and the filter's working copies, about five float64 copies in all.
+_BYTES_PER_STATE_SAMPLE = 5 * 8
 
 
 class SimulationError(RuntimeError):
@@ -140,6 +148,7 @@ def simulate(
     dtype=None,
     throw: bool = True,
     progress: Callable[[float], None] | None = None,
+    max_steps: int | None = DEFAULT_MAX_STEPS,
 ) -> Simulation:
     """Simulate the bearing's vibration, for one configuration or a batch of them.
 
@@ -168,6 +177,12 @@ def simulate(
         throw: raise `SimulationError` if the result is not finite (under a caller's jit,
             equinox's runtime error with the same message); else check `finite`.
         progress: called with the fraction done (0..1), from inside the compiled loop.
+        max_steps: the most RK4 steps per configuration a run may take (None: no limit).
+
+    Raises:
+        ValueError: an argument out of range, a run above `max_steps` steps, or one whose
+            arrays would not fit in this machine's memory.
+        SimulationError: the state became non-finite (eager calls with `throw`).
 
     Returns:
         A `Simulation`.
@@ -186,6 +201,7 @@ def simulate(
         step_rpm,
         dtype,
     )
+    _check_size(model, grid, max_steps)
     # Called eagerly, a non-finite run raises SimulationError here; traced (under the
     # caller's jit, grad or vmap) the check travels inside the computation (eqx.error_if).
     eager = not traced((model, dt))
@@ -274,6 +290,34 @@ def _prepare(
     model = jax.tree.map(lambda x: jnp.asarray(x, dtype) if _is_float(x) else x, model)
     grid = _Grid(n_sub, n_internal, n_out, first, oversample, float(fs))
     return model, jnp.asarray(dt, dtype), grid
+
+
+def _check_size(model: BearingModel, grid: _Grid, max_steps: int | None) -> None:
+    """Refuse a run above `max_steps` RK4 steps, or one whose arrays exceed the memory."""
+    steps = grid.n_internal * grid.n_sub
+    if max_steps is not None and steps > max_steps:
+        raise ValueError(
+            f"this run takes {steps:.3g} solver steps per configuration, above "
+            f"max_steps = {max_steps:.3g}: check rpm, duration and step_deg, or pass a larger "
+            "max_steps (None for no limit)"
+        )
+    batch = _batch_size(model) or 1
+    needed = grid.n_internal * model.state_size * batch * _BYTES_PER_STATE_SAMPLE
+    available = _physical_memory()
+    if available is not None and needed > available:
+        raise ValueError(
+            f"this run needs about {needed / 2**30:.3g} GiB for its {grid.n_internal:.3g} "
+            f"internal samples, more than this machine's {available / 2**30:.3g} GiB: shorten "
+            "the duration, lower fs, or run it in pieces"
+        )
+
+
+def _physical_memory() -> int | None:
+    """This machine's physical memory (bytes), where the OS says."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 def _batch_size(model: BearingModel) -> int | None:

@@ -224,3 +224,13 @@ def test_unsupported_dtypes_are_refused(dtype):
 def test_a_step_coarser_than_measured_warns():
     with pytest.warns(UserWarning, match="coarser than 0.22 deg"):
         bj.simulate(bj.OuterRaceDefect(3e-4, 3e-6), rpm=RPM, duration=0.05, fs=1000.0, step_deg=10)
+
+
+def test_runs_too_long_or_too_large_are_refused_before_they_start():
+    defect = bj.OuterRaceDefect(3e-4, 3e-6)
+    with pytest.raises(ValueError, match="solver steps per configuration, above max_steps"):
+        bj.simulate(defect, rpm=RPM, duration=0.5, step_deg=1e-6)
+    with pytest.raises(ValueError, match="solver steps per configuration"):
+        bj.simulate(defect, rpm=1e7, duration=1.0)
+    with pytest.raises(ValueError, match="GiB"):
+        bj.simulate(defect, rpm=RPM, duration=1e7, max_steps=None)
