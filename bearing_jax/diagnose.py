@@ -79,7 +79,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from . import signal as sg
-from .defects import DEFECT_FAULTS, FAULTS
+from .defects import DEFECT_FAULTS, FAULTS, defect_type
 from .geometry import BearingGeometry, fault_frequencies
 from .geometry import bearing as _geometry
 
@@ -89,6 +89,7 @@ __all__ = [
     "METHODS",
     "MIN_REVOLUTIONS",
     "MIN_SAMPLES",
+    "SHAFT_LINES",
     "SHAFT_VISIBLE_DB",
     "Diagnosis",
     "HarmonicTable",
@@ -105,6 +106,11 @@ __all__ = [
 
 METHODS = ("auto", "prewhitened", "raw")
 """`method=` of `diagnose`: both views (the default), or one."""
+
+_VIEW_TEXT = {"prewhitened": "pre-whitened signal", "raw": "raw signal"}
+
+SHAFT_LINES = ("fr", "2fr", "3fr")
+"""Names of the shaft lines read (and reported last) in every band."""
 
 DEFAULT_THRESHOLD_DB = 14.0
 """Evidence (dB) a family needs to be diagnosed (calibration: module docstring)."""
@@ -125,7 +131,6 @@ _MASK_BINS = 1.0
 _MASK_FRACTION = 1e-3
 _FIT_MIN_DB = 6.0  # lines weaker than this (over the local median) do not steer the speed fit
 _FAMILIES = DEFECT_FAULTS
-_LABELS = {"outer": "BPFO", "inner": "BPFI", "ball": "2BSF"}
 
 
 class Line(NamedTuple):
@@ -198,6 +203,18 @@ class Diagnosis(eqx.Module):
             ],
         }
 
+    @property
+    def finding(self) -> str:
+        """The diagnosis in words: "outer-race fault", ..., or "no bearing fault found"."""
+        if self.fault == "none":
+            return "no bearing fault found"
+        return f"{defect_type(self.fault).description} fault"
+
+    @property
+    def view(self) -> str:
+        """The view reported, in words: "pre-whitened signal" or "raw signal"."""
+        return _VIEW_TEXT[self.method]
+
     def line(self, name: str) -> Line:
         """The line called `name` ("BPFO", "2BPFI", ...); KeyError if it was not read."""
         for line in self.lines:
@@ -219,30 +236,24 @@ class _LineSpec(NamedTuple):
     order: int  # the harmonic order k it belongs to
 
 
-def _harmonic_name(label: str, k: int) -> str:
-    if label == "2BSF":
-        return f"{2 * k}BSF"
-    return label if k == 1 else f"{k}{label}"
-
-
 def _line_specs(geometry: BearingGeometry, n_harmonics: int) -> list[_LineSpec]:
     per_rpm = fault_frequencies(geometry, 1.0).as_dict()
     fr, ftf = per_rpm["fr"], per_rpm["ftf"]
-    fundamental = {"outer": per_rpm["bpfo"], "inner": per_rpm["bpfi"], "ball": 2 * per_rpm["bsf"]}
-    sideband = {"inner": ("fr", fr), "ball": ("FTF", ftf)}
     specs = []
     for family in _FAMILIES:
-        f0 = fundamental[family]
-        names = [_harmonic_name(_LABELS[family], k) for k in range(1, n_harmonics + 1)]
-        specs += [_LineSpec(name, family, k * f0, 1.0, k) for k, name in enumerate(names, 1)]
-        if family in sideband:
-            text, spacing = sideband[family]
-            for k, name in enumerate(names, 1):
-                for sign, s in ((-1, "-"), (1, "+")):
+        cls = defect_type(family)
+        f0 = float(cls.fault_frequency(geometry, 1.0))
+        orders = range(1, n_harmonics + 1)
+        specs += [_LineSpec(cls.harmonic_label(k), family, k * f0, 1.0, k) for k in orders]
+        if cls.sideband_name is not None:
+            spacing = float(cls.sideband_frequency(geometry, 1.0))
+            for k in orders:
+                for sign in (-1, 1):
+                    name = cls.sideband_label(k, sign)
                     hz = k * f0 + sign * spacing
-                    specs.append(_LineSpec(f"{name}{s}{text}", family, hz, _SIDEBAND_WEIGHT, k))
+                    specs.append(_LineSpec(name, family, hz, _SIDEBAND_WEIGHT, k))
     specs.append(_LineSpec("FTF", "cage", ftf, 0.0, 1))
-    specs += [_LineSpec("fr" if k == 1 else f"{k}fr", "shaft", k * fr, 1.0, k) for k in (1, 2, 3)]
+    specs += [_LineSpec(name, "shaft", k * fr, 1.0, k) for k, name in enumerate(SHAFT_LINES, 1)]
     return specs
 
 
@@ -590,9 +601,10 @@ def fault_harmonics(diagnosis: Diagnosis, fault: str, n: int = 3) -> tuple[float
     """Interpolated frequencies (Hz) of the first `n` harmonics of `fault`'s frequency
     ("outer": BPFO, 2BPFO, ...; "inner": BPFI, ...; "ball": 2BSF, 4BSF, ...) as `diagnosis`
     read them, whatever fault it diagnosed."""
-    if fault not in _LABELS:
+    if fault not in _FAMILIES:
         raise ValueError(f"fault must be one of {', '.join(_FAMILIES)}, got {fault!r}")
-    return tuple(diagnosis.line(_harmonic_name(_LABELS[fault], k)).hz for k in range(1, n + 1))
+    cls = defect_type(fault)
+    return tuple(diagnosis.line(cls.harmonic_label(k)).hz for k in range(1, n + 1))
 
 
 class HarmonicTable(eqx.Module):
@@ -650,10 +662,11 @@ def harmonic_table(
     Returns:
         A `HarmonicTable`: the given rows, then "theoretical" (`fault_frequencies`, no slip).
     """
-    if fault not in _LABELS:
+    if fault not in _FAMILIES:
         raise ValueError(f"fault must be one of {', '.join(_FAMILIES)}, got {fault!r}")
     rpm = _positive("rpm", rpm)
-    labels = tuple(_harmonic_name(_LABELS[fault], k) for k in range(1, n_harmonics + 1))
+    cls = defect_type(fault)
+    labels = tuple(cls.harmonic_label(k) for k in range(1, n_harmonics + 1))
     rows: dict[str, tuple[float, ...]] = {}
     for name, source in sources.items():
         if isinstance(source, Diagnosis):
@@ -663,7 +676,6 @@ def harmonic_table(
             if len(values) != n_harmonics:
                 raise ValueError(f"row {name!r}: {len(values)} values for {n_harmonics} columns")
             rows[name] = values
-    f = fault_frequencies(_geometry(bearing), rpm).as_dict()
-    f0 = {"outer": f["bpfo"], "inner": f["bpfi"], "ball": 2.0 * f["bsf"]}[fault]
+    f0 = float(cls.fault_frequency(_geometry(bearing), rpm))
     rows["theoretical"] = tuple(k * f0 for k in range(1, n_harmonics + 1))
     return HarmonicTable(fault=fault, rpm=rpm, labels=labels, rows=rows)

@@ -20,10 +20,16 @@ from typing import NamedTuple
 import numpy as np
 from jax.typing import ArrayLike
 
-from .defects import AbstractDefect, InnerRaceDefect, OuterRaceDefect
+from .defects import DEFECT_FAULTS, AbstractDefect, defect_type
 from .geometry import BearingGeometry, fault_frequencies
 from .geometry import bearing as _geometry
-from .signal import envelope_spectrum, harmonics, squared_envelope_spectrum
+from .signal import (
+    envelope_spectrum,
+    harmonics,
+    line_amplitude,
+    prominence_db,
+    squared_envelope_spectrum,
+)
 
 PAPER_RPMS = (1750.0, 1772.0)
 """Shaft speeds (rev/min) of the paper's Tables 2 and 3."""
@@ -55,17 +61,16 @@ PAPER_TABLES: dict[tuple[str, float], dict[str, tuple[float, float, float]]] = {
 """`PAPER_TABLES[(fault, rpm)][row]`: the paper's harmonics (Hz) for fault "outer" (Table 2) or
 "inner" (Table 3), rpm 1750.0 or 1772.0, row "simulated", "experimental" or "theoretical"."""
 
-_LABELS = {"outer": "BPFO", "inner": "BPFI"}
-
 
 class HarmonicRow(NamedTuple):
     """One harmonic of a fault frequency: theory, measurement and the paper's values (Hz).
 
     Attributes:
-        fault: "outer" or "inner".
+        fault: "outer", "inner" or "ball".
         rpm: shaft speed (rev/min).
         order: harmonic number k (1, 2, 3, ...).
-        label: "BPFO", "2BPFO", "3BPFO", "BPFI", ... (the paper's column names).
+        label: "BPFO", "2BPFO", "3BPFO", "BPFI", ... (the paper's column names); "2BSF",
+            "4BSF", ... for a ball.
         theory_hz: k times the kinematic fault frequency of the geometry used.
         measured_hz: the line's frequency refined from the envelope spectrum
             (`bearing_jax.signal.harmonics`, Hann-window interpolation between bins).
@@ -94,23 +99,20 @@ class HarmonicRow(NamedTuple):
         return self.measured_hz - self.theory_hz
 
 
-def _fault(fault: str | AbstractDefect) -> str:
-    if isinstance(fault, OuterRaceDefect):
-        return "outer"
-    if isinstance(fault, InnerRaceDefect):
-        return "inner"
-    name = None if isinstance(fault, AbstractDefect) else str(fault).lower()
-    if name not in _LABELS:
-        raise ValueError(f"fault must be 'outer', 'inner' or a race defect, got {fault!r}")
-    return name
+def _fault(fault: str | AbstractDefect) -> type[AbstractDefect]:
+    """The defect type of a fault name or defect; ValueError for "none" or anything else."""
+    cls = defect_type(fault)
+    if cls.fault not in DEFECT_FAULTS:
+        raise ValueError(f"fault must be one of {', '.join(DEFECT_FAULTS)}, got {fault!r}")
+    return cls
 
 
 def paper_values(fault: str | AbstractDefect, rpm: float) -> dict[str, tuple[float, ...]] | None:
     """The paper's rows for `fault` at `rpm` (rev/min), or None if the paper has no table there."""
-    name = _fault(fault)
+    name = _fault(fault).fault
     for speed in PAPER_RPMS:
         if math.isclose(float(rpm), speed, rel_tol=0.0, abs_tol=1e-6):
-            return PAPER_TABLES[(name, speed)]
+            return PAPER_TABLES.get((name, speed))
     return None
 
 
@@ -132,7 +134,8 @@ def harmonic_rows(
         signal: 1-D vibration signal (any units), sampled at `fs` (Hz).
         fs: sample rate (Hz).
         rpm: shaft speed (rev/min), for the kinematic frequencies.
-        fault: "outer" (BPFO harmonics, Table 2) or "inner" (BPFI, Table 3), or the defect.
+        fault: "outer" (BPFO harmonics, Table 2), "inner" (BPFI, Table 3) or "ball" (2BSF,
+            not in the paper), or the defect.
         bearing: geometry preset ("paper", "6205", "6203") or a `BearingGeometry`; "paper" is
             the geometry of the paper's Table 1.
         n: number of harmonics (the paper lists 3).
@@ -144,7 +147,7 @@ def harmonic_rows(
     Returns:
         One `HarmonicRow` per harmonic, `order` 1..n, with the paper's values where it has them.
     """
-    name = _fault(fault)
+    cls = _fault(fault)
     x = np.asarray(signal, dtype=float)
     if x.ndim != 1:
         raise ValueError(f"signal must be 1-D, got shape {x.shape}")
@@ -154,13 +157,12 @@ def harmonic_rows(
         freqs, amps = squared_envelope_spectrum(x, fs, band, window="hann")
     else:
         raise ValueError(f"spectrum must be 'envelope' or 'squared', got {spectrum!r}")
-    ff = fault_frequencies(_geometry(bearing), float(rpm))
-    f0 = float(ff.bpfo if name == "outer" else ff.bpfi)
+    f0 = float(cls.fault_frequency(_geometry(bearing), float(rpm)))
     lines = harmonics(freqs, amps, f0, n, search_hz, window="hann")
     measured = np.asarray(lines.freqs_hz, dtype=float)
     amplitude = np.asarray(lines.amplitude, dtype=float)
     prominence = np.asarray(lines.prominence_db, dtype=float)
-    paper = paper_values(name, rpm)
+    paper = paper_values(cls, rpm)
     rows = []
     for i in range(n):
         k = i + 1
@@ -170,13 +172,12 @@ def harmonic_rows(
                 return None
             return paper[row][i]
 
-        label = _LABELS[name] if k == 1 else f"{k}{_LABELS[name]}"
         rows.append(
             HarmonicRow(
-                fault=name,
+                fault=cls.fault,
                 rpm=float(rpm),
                 order=k,
-                label=label,
+                label=cls.harmonic_label(k),
                 theory_hz=k * f0,
                 measured_hz=float(measured[i]),
                 amplitude=float(amplitude[i]),
@@ -212,3 +213,51 @@ def markdown_table(rows: Sequence[HarmonicRow], *, digits: int = 1) -> str:
             f"| {hz(r.paper_experimental_hz)} |"
         )
     return "\n".join(lines)
+
+
+_STRONGEST_UP_TO = 5.5  # the strongest line is sought up to this multiple of the fault frequency
+_FIRST_BIN = 3  # and from this bin up (the envelope's mean and its leakage sit below)
+_SEARCH_FTF = 0.4  # the fault line is sought within this fraction of the cage rate (slip)
+_SEARCH_BINS = 1.5  # or at least this many bins
+
+
+def fault_line_report(
+    signal: ArrayLike,
+    fs: float,
+    rpm: float,
+    fault: str | AbstractDefect,
+    *,
+    bearing: str | BearingGeometry = "6205",
+) -> dict:
+    """The strongest line of `signal`'s envelope spectrum (Hann window), and the line found
+    near the fault's characteristic frequency.
+
+    Returns a dict: `expected` (the line's name, "BPFO", ...), `expected_hz`, `strongest_hz`
+    and `strongest_amplitude` (the largest bin from 3 bins up to 5.5 x the fault frequency,
+    in the signal's units), `found_hz`, `found_amplitude` (interpolated, within 40 % of the
+    cage rate of the expected frequency, or 1.5 bins), `prominence_db` (that line over the
+    local median) and `resolution_hz`.
+    """
+    cls = defect_type(fault)
+    geometry = _geometry(bearing)
+    f0 = float(cls.fault_frequency(geometry, rpm))
+    ftf = float(fault_frequencies(geometry, rpm).ftf)
+    fe, ae = envelope_spectrum(np.asarray(signal), fs, window="hann")
+    fe, ae = np.asarray(fe), np.asarray(ae)
+    df = float(fe[1] - fe[0])
+    keep = np.flatnonzero((fe <= _STRONGEST_UP_TO * f0) & (np.arange(fe.size) >= _FIRST_BIN))
+    k = keep[np.argmax(ae[keep])]
+    search = max(_SEARCH_FTF * ftf, _SEARCH_BINS * df)
+    max_bins = int(np.ceil(search / df)) + 1
+    found_hz, found_amp = line_amplitude(fe, ae, f0, search, window="hann", max_bins=max_bins)
+    prom = prominence_db(fe, ae, f0, search, window="hann", max_bins=max_bins)
+    return {
+        "expected": cls.family,
+        "expected_hz": f0,
+        "strongest_hz": float(fe[k]),
+        "strongest_amplitude": float(ae[k]),
+        "found_hz": float(found_hz),
+        "found_amplitude": float(found_amp),
+        "prominence_db": float(prom),
+        "resolution_hz": df,
+    }

@@ -101,15 +101,14 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 from jax.typing import ArrayLike
 
-from .defects import AbstractDefect, BallDefect, InnerRaceDefect, OuterRaceDefect
-from .geometry import BearingGeometry, fault_frequencies
+from .defects import DEFECT_FAULTS, DEFECT_TYPES, AbstractDefect, defect_type
+from .geometry import BearingGeometry
 from .geometry import bearing as _geometry
 from .model import ModelParameters
 from .signal import crest_factor, envelope_spectrum, harmonics, kurtosis, rms
 from .simulate import DEFAULT_STEP_DEG, simulate_batch
 
 __all__ = [
-    "FAULTS",
     "SweepResult",
     "SweepStoreError",
     "configurations",
@@ -119,11 +118,6 @@ __all__ = [
     "sweep",
 ]
 
-FAULTS: dict[str, type[AbstractDefect]] = {
-    "outer": OuterRaceDefect,
-    "inner": InnerRaceDefect,
-    "ball": BallDefect,
-}
 STORE_FORMAT = "bearing_jax.sweep/1"
 MANIFEST = "manifest.json"
 CONFIGS = "configs.npy"
@@ -284,15 +278,17 @@ def configurations(
 
 
 def _fault_class(fault) -> tuple[str, type[AbstractDefect]]:
-    if isinstance(fault, type) and issubclass(fault, AbstractDefect):
-        for name, cls in FAULTS.items():
-            if issubclass(fault, cls):
-                return name, cls
-    elif isinstance(fault, str) and fault.lower() in FAULTS:
-        return fault.lower(), FAULTS[fault.lower()]
-    raise ValueError(
-        f"fault must be one of {', '.join(FAULTS)} (or its defect class), got {fault!r}"
-    )
+    """The fault name and defect type of a sweep's `fault` (a defect family, not "none")."""
+    try:
+        name = None if fault is None else defect_type(fault).fault
+    except ValueError:
+        name = None
+    if name not in DEFECT_FAULTS:
+        raise ValueError(
+            f"fault must be one of {', '.join(DEFECT_FAULTS)} (or its defect class), "
+            f"got {fault!r}"
+        )
+    return name, DEFECT_TYPES[name]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -330,8 +326,7 @@ def features(signal: jax.Array, fs: float, fault_hz: ArrayLike, n_harmonics: int
 
 def fault_hz(fault: str, geometry: BearingGeometry, rpm: ArrayLike) -> jax.Array:
     """The characteristic frequency (Hz) of a fault: BPFO, BPFI or 2 BSF at `rpm`."""
-    f = fault_frequencies(geometry, rpm)
-    return {"outer": f.bpfo, "inner": f.bpfi, "ball": 2.0 * f.bsf}[fault]
+    return defect_type(fault).fault_frequency(geometry, rpm)
 
 
 @functools.lru_cache(maxsize=16)
@@ -354,7 +349,7 @@ def _chunk_function(
     Cached on everything static, so repeated sweeps with the same settings reuse it.
     `vector_width` (bits) is XLA:CPU's preferred vector width, used if every device is a CPU.
     """
-    cls = FAULTS[fault]
+    cls = DEFECT_TYPES[fault]
     mesh = Mesh(np.asarray(devices), (_AXIS,))
 
     def reduce(signal, finite, rpm):

@@ -243,7 +243,7 @@ def test_plot_simulation_builds_a_labelled_figure(tmp_path):
     assert "m/s²" in ax_t.get_ylabel() and "(s)" in ax_t.get_xlabel()
     assert "m/s²" in ax_e.get_ylabel() and "Hz" in ax_e.get_xlabel()
     texts = {t.get_text() for t in ax_e.texts}
-    assert {"BPFI", "2×BPFI", "fr", "2fr"} <= texts
+    assert {"BPFI", "2BPFI", "fr", "2fr"} <= texts
     assert (tmp_path / "f.png").stat().st_size > 20_000
     kinds = {line.kind for line in fault_lines("inner", {"fr": 29, "ftf": 11, "bpfo": 104,
                                                          "bpfi": 158, "bsf": 68})}  # fmt: skip

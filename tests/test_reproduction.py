@@ -68,12 +68,21 @@ def test_harmonic_rows_accept_defects_and_other_speeds():
     assert "| inner | 1500 | 4BPFI |" in table and "–" in table
 
 
+def test_harmonic_rows_of_a_ball_fault_read_2bsf_without_paper_values():
+    fs, rpm = 12_000.0, 1750.0
+    f0 = 2.0 * float(bj.fault_frequencies(bj.bearing("paper"), rpm).bsf)
+    rows = harmonic_rows(_impacts(f0, fs, 1.0), fs, rpm, bj.BallDefect(width=1e-4, depth=1e-6))
+    assert [r.label for r in rows] == ["2BSF", "4BSF", "6BSF"]
+    assert all(abs(r.deviation_hz) < 0.1 for r in rows)
+    assert all(r.paper_simulated_hz is None for r in rows)  # the paper tabulates races only
+
+
 def test_harmonic_rows_reject_bad_arguments():
     x = np.zeros(1000)
     with pytest.raises(ValueError, match="fault"):
-        harmonic_rows(x, 12_000.0, 1750.0, "ball")
+        harmonic_rows(x, 12_000.0, 1750.0, "none")
     with pytest.raises(ValueError, match="fault"):
-        harmonic_rows(x, 12_000.0, 1750.0, bj.BallDefect(width=1e-4, depth=1e-6))
+        harmonic_rows(x, 12_000.0, 1750.0, "cage")
     with pytest.raises(ValueError, match="spectrum"):
         harmonic_rows(x, 12_000.0, 1750.0, "outer", spectrum="cepstrum")
     with pytest.raises(ValueError, match="1-D"):

@@ -136,6 +136,47 @@ def load_fault_channel(
     return recording
 
 
+CHANNELS = ("DE", "FE", "BA")
+
+
+def add_recording_arguments(p: argparse.ArgumentParser) -> None:
+    """The recording a subcommand reads: FILE, --rpm, --fs, --bearing and --channel."""
+    from ..geometry import BEARINGS
+
+    p.add_argument("file", metavar="FILE", help="recording: .mat, .npz, .wav, .csv or .txt")
+    p.add_argument(
+        "--rpm", type=float, help="shaft speed (rev/min); default: the one the file stores"
+    )
+    p.add_argument("--fs", type=float, help="sample rate (Hz); needed for .csv/.txt files")
+    p.add_argument(
+        "--bearing",
+        choices=sorted(BEARINGS),
+        help="geometry preset; default: the CWRU catalog's for the record, else 6205",
+    )
+    p.add_argument(
+        "--channel",
+        choices=CHANNELS,
+        type=str.upper,
+        help="CWRU channel: DE drive end, FE fan end, BA base (default: the faulty bearing's end)",
+    )
+
+
+def open_recording(args: argparse.Namespace, *, quiet: bool):
+    """The recording of `add_recording_arguments`' options: `(recording, rpm, bearing,
+    unknown)`, with `rpm` the --rpm or the file's (UsageError where neither gives one),
+    `bearing` and `unknown` as `catalog_bearing` gives them."""
+    if args.rpm is not None:
+        check_positive("--rpm", args.rpm)
+    if args.fs is not None:
+        check_positive("--fs", args.fs)
+    recording = load_fault_channel(args.file, args.channel, args.fs, args.rpm, quiet=quiet)
+    rpm = args.rpm if args.rpm is not None else recording.rpm
+    if rpm is None:
+        raise UsageError(f"{args.file}: the file stores no shaft speed: pass --rpm (rev/min)")
+    bearing, unknown = catalog_bearing(args.bearing, recording)
+    return recording, rpm, bearing, unknown
+
+
 def catalog_bearing(bearing: str | None, recording) -> tuple[str, str | None]:
     """The geometry preset to use: `bearing` if given, else the CWRU catalog's for the record,
     else 6205; second, the catalog's bearing where it has no preset (else None)."""

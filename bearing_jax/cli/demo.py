@@ -10,13 +10,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
+from ..records import save_record
 from ._common import check_positive, note, print_json
-from .simulate import DEFAULT_DEPTH_UM, DEFAULT_WIDTH_MM, save_record, simulate_record
+from .simulate import DEFAULT_DEPTH_UM, DEFAULT_WIDTH_MM, check_run_options, simulate_args
 
 CASES = (("outer", "outer_race"), ("inner", "inner_race"))
 BEARING = "6205"
+STEP_DEG = 0.01
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -46,44 +46,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--fs", type=float, default=12_000.0, help="sample rate (Hz, default 12000)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
+    # What `simulate_args` reads and the demo fixes.
+    p.set_defaults(
+        func=run,
+        width_mm=DEFAULT_WIDTH_MM,
+        depth_um=DEFAULT_DEPTH_UM,
+        bearing=BEARING,
+        step_deg=STEP_DEG,
+        noise_snr_db=None,
+        noise_rms=None,
+        seed=0,
+    )
     return p
-
-
-def envelope_lines(signal, fs: float, rpm: float, bearing: str, fault: str) -> dict:
-    """The strongest envelope line, and the line found near the fault frequency.
-
-    Returns a dict: `expected` (name), `expected_hz`, `strongest_hz` and `strongest_amplitude`
-    (the largest bin from 3 bins up to `5.5 x` the fault frequency, m/s^2), `found_hz`,
-    `found_amplitude` (interpolated, within 40 % of the cage rate of the expected frequency, or
-    1.5 bins) and `prominence_db` (that line over the local median).
-    """
-    from ..geometry import bearing as geometry
-    from ..geometry import fault_frequencies
-    from ..plot import fault_frequency
-    from ..signal import envelope_spectrum, line_amplitude, prominence_db
-
-    freqs = fault_frequencies(geometry(bearing), rpm).as_dict()
-    name, f0 = fault_frequency(fault, freqs)
-    fe, ae = envelope_spectrum(np.asarray(signal), fs, window="hann")
-    fe, ae = np.asarray(fe), np.asarray(ae)
-    df = float(fe[1] - fe[0])
-    keep = np.flatnonzero((fe <= 5.5 * f0) & (np.arange(fe.size) >= 3))
-    k = keep[np.argmax(ae[keep])]
-    search = max(0.4 * freqs["ftf"], 1.5 * df)
-    max_bins = int(np.ceil(search / df)) + 1
-    found_hz, found_amp = line_amplitude(fe, ae, f0, search, window="hann", max_bins=max_bins)
-    prom = prominence_db(fe, ae, f0, search, window="hann", max_bins=max_bins)
-    return {
-        "expected": name,
-        "expected_hz": f0,
-        "strongest_hz": float(fe[k]),
-        "strongest_amplitude": float(ae[k]),
-        "found_hz": float(found_hz),
-        "found_amplitude": float(found_amp),
-        "prominence_db": float(prom),
-        "resolution_hz": df,
-    }
 
 
 def _relation(lines: dict, rpm: float) -> str:
@@ -98,31 +72,20 @@ def _relation(lines: dict, rpm: float) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..plot import plot_simulation
+    from ..reproduction import fault_line_report
 
-    check_positive("--duration", args.duration)
     check_positive("--rpm", args.rpm)
-    check_positive("--fs", args.fs)
+    check_run_options(args)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     written, report = [], {}
     for fault, stem in CASES:
-        record, _ = simulate_record(
-            fault=fault,
-            width_mm=DEFAULT_WIDTH_MM,
-            depth_um=DEFAULT_DEPTH_UM,
-            rpm=args.rpm,
-            duration=args.duration,
-            fs=args.fs,
-            bearing=BEARING,
-            step_deg=0.01,
-            quiet=args.quiet,
-            label=f"{stem:<10}",
-        )
+        record, _ = simulate_args(args, fault, label=f"{stem:<10}")
         npz = save_record(out / f"{stem}.npz", record)
         png = out / f"{stem}.png"
         plot_simulation(record["signal"], args.fs, args.rpm, BEARING, fault, png)
         written += [npz, png]
-        lines = envelope_lines(record["signal"], args.fs, args.rpm, BEARING, fault)
+        lines = fault_line_report(record["signal"], args.fs, args.rpm, fault, bearing=BEARING)
         report[stem] = lines
         note(f"wrote {npz} and {png}", quiet=args.quiet or not args.json)
         if not args.json:

@@ -11,26 +11,15 @@ from __future__ import annotations
 
 import argparse
 
-from ..geometry import BEARINGS
+from ..diagnose import METHODS
 from ._common import (
-    UsageError,
-    catalog_bearing,
+    add_recording_arguments,
     check_output_file,
-    check_positive,
-    load_fault_channel,
     note,
+    open_recording,
     print_json,
     run_guarded,
 )
-
-CHANNELS = ("DE", "FE", "BA")
-_FAULT_TEXT = {
-    "none": "no bearing fault found",
-    "outer": "outer-race fault",
-    "inner": "inner-race fault",
-    "ball": "ball fault",
-}
-_VIEW_TEXT = {"prewhitened": "pre-whitened signal", "raw": "raw signal"}
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -49,22 +38,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
             "fault), 2 bad file or option."
         ),
     )
-    p.add_argument("file", metavar="FILE", help="recording: .mat, .npz, .wav, .csv or .txt")
-    p.add_argument(
-        "--rpm", type=float, help="shaft speed (rev/min); default: the one the file stores"
-    )
-    p.add_argument("--fs", type=float, help="sample rate (Hz); needed for .csv/.txt files")
-    p.add_argument(
-        "--bearing",
-        choices=sorted(BEARINGS),
-        help="geometry preset; default: the CWRU catalog's for the record, else 6205",
-    )
-    p.add_argument(
-        "--channel",
-        choices=CHANNELS,
-        type=str.upper,
-        help="CWRU channel: DE drive end, FE fan end, BA base (default: the faulty bearing's end)",
-    )
+    add_recording_arguments(p)
     p.add_argument(
         "--rpm-tolerance",
         type=float,
@@ -74,7 +48,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--method",
-        choices=("auto", "prewhitened", "raw"),
+        choices=METHODS,
         default="auto",
         help="views analysed (default auto: both)",
     )
@@ -92,19 +66,13 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from ..diagnose import diagnose_recording
 
-    if args.rpm is not None:
-        check_positive("--rpm", args.rpm)
-    if args.fs is not None:
-        check_positive("--fs", args.fs)
     plot_path = check_output_file("--plot", args.plot) if args.plot else None
-    recording = load_fault_channel(args.file, args.channel, args.fs, args.rpm, quiet=False)
-    if recording.rpm is None:
-        raise UsageError(f"{args.file}: the file stores no shaft speed: pass --rpm (rev/min)")
-    bearing, unknown = catalog_bearing(args.bearing, recording)
+    recording, rpm, bearing, unknown = open_recording(args, quiet=False)
     if unknown is not None:
         note(f"note: the catalog's bearing {unknown!r} has no preset; using 6205 (--bearing)")
     diagnosis = diagnose_recording(
         recording,
+        rpm,
         bearing=bearing,
         rpm_tolerance=args.rpm_tolerance,
         method=args.method,
@@ -126,13 +94,13 @@ def _print_table(file: str, recording, diagnosis) -> None:
     what = f"record {recording.record}, " if recording.record is not None else ""
     channel = f"{what}channel {recording.channel}" if recording.channel else what.rstrip(", ")
     print(f"{file}" + (f" ({channel})" if channel else ""))
-    print(f"  diagnosis   {_FAULT_TEXT[diagnosis.fault]}, confidence {diagnosis.confidence:.2f}")
+    print(f"  diagnosis   {diagnosis.finding}, confidence {diagnosis.confidence:.2f}")
     print(
         f"  speed       {diagnosis.rpm:.1f} rpm (given {diagnosis.rpm_given:g}), "
         f"bearing {diagnosis.bearing}, fs {diagnosis.fs:g} Hz"
     )
     lo, hi = diagnosis.band_hz
-    print(f"  band        {lo:.0f}-{hi:.0f} Hz of the {_VIEW_TEXT[diagnosis.method]}")
+    print(f"  band        {lo:.0f}-{hi:.0f} Hz of the {diagnosis.view}")
     evidence = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.evidence_db.items())
     print(f"  evidence    {evidence} dB (threshold {diagnosis.threshold_db:g} dB)")
     print(f"  {'line':<12} {'Hz':>9} {'prominence (dB)':>16}")

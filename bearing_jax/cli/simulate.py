@@ -1,10 +1,7 @@
 """`bearing-jax simulate`: one simulation to an .npz file (and optionally its figure).
 
-The .npz holds plain numpy arrays and scalars only (it loads with `allow_pickle=False`):
-`signal` (m/s^2, with sensor noise if asked), `accel_x`, `accel_y` (m/s^2, noise-free), `fs` (Hz),
-`rpm`, `duration` (s), `fault` ("none", "outer", "inner", "ball"), `width_m`, `depth_m` (m; 0 for
-"none"), `bearing`, `step_deg`, `noise_snr_db` (dB) and `noise_rms` (m/s^2) as requested (NaN when
-not), `seed` (of the noise) and `version`.
+The file is the record of `bearing_jax.records` (plain numpy arrays and scalars; it loads with
+`allow_pickle=False`).
 """
 
 from __future__ import annotations
@@ -12,12 +9,12 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from pathlib import Path
 
 import numpy as np
 
-from ..defects import FAULTS
+from ..defects import FAULTS, defect_type
 from ..geometry import BEARINGS
+from ..records import SensorNoise, make_defect, save_record, simulate_record
 from ..simulate import DEFAULT_STEP_DEG
 from ._common import (
     ProgressBar,
@@ -31,7 +28,6 @@ from ._common import (
 
 DEFAULT_WIDTH_MM = 0.356  # CWRU's 0.014" pit
 DEFAULT_DEPTH_UM = 3.0  # a little under the 4 um a 7.94 mm ball can sink into 0.356 mm
-_FAULT_TEXT = {"none": "healthy", "outer": "outer-race", "inner": "inner-race", "ball": "ball"}
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -108,127 +104,59 @@ def add_run_options(p: argparse.ArgumentParser, *, duration: float = 1.0) -> Non
     )
 
 
-def make_defect(fault: str, width_m: float, depth_m: float):
-    """The defect object for a fault name."""
-    from .. import defects
-
-    if fault == "none":
-        return defects.NoDefect()
-    cls = {
-        "outer": defects.OuterRaceDefect,
-        "inner": defects.InnerRaceDefect,
-        "ball": defects.BallDefect,
-    }[fault]
-    return cls(width_m, depth_m)
-
-
 def describe(record: dict) -> str:
     """One line naming the fault, bearing, speed and sampling of a record."""
-    fault = record["fault"]
-    size = (
-        ""
-        if fault == "none"
-        else f" {record['width_m'] * 1e3:.3g} mm x {record['depth_m'] * 1e6:.3g} um"
-    )
-    return (
-        f"{_FAULT_TEXT[fault]} bearing" if fault == "none" else f"{_FAULT_TEXT[fault]} fault{size}"
-    ) + (
+    cls = defect_type(str(record["fault"]))
+    what = f"{cls.description} bearing"
+    if cls.fault != "none":
+        what = (
+            f"{cls.description} fault {record['width_m'] * 1e3:.3g} mm x "
+            f"{record['depth_m'] * 1e6:.3g} um"
+        )
+    return what + (
         f", {record['bearing']} bearing, {record['rpm']:g} rpm, {record['duration']:g} s at "
         f"{record['fs']:g} Hz ({record['signal'].size} samples)"
     )
 
 
-def simulate_record(
-    *,
-    fault: str,
-    width_mm: float,
-    depth_um: float,
-    rpm: float,
-    duration: float,
-    fs: float,
-    bearing: str,
-    step_deg: float,
-    noise_snr_db: float | None = None,
-    noise_rms: float | None = None,
-    seed: int = 0,
-    quiet: bool = False,
-    label: str | None = None,
+def check_run_options(args: argparse.Namespace) -> None:
+    """The checks of `add_run_options`' values (UsageError naming the option)."""
+    check_positive("--duration", args.duration)
+    check_positive("--fs", args.fs)
+    check_positive("--step-deg", args.step_deg)
+
+
+def simulate_args(
+    args: argparse.Namespace, fault: str, *, label: str | None = None
 ) -> tuple[dict, np.ndarray]:
-    """Check the options, simulate, add noise: the .npz contents as a dict of numpy values,
-    and the noise-free `signal`.
+    """Check the defect, run and noise options, then `records.simulate_record` under a
+    progress bar: the record and the noise-free signal.
 
     Raises `UsageError` naming the option for a bad value, and lets the library's own
     ValueErrors (fs above the solver rate, a defect wider than the ball spacing) through.
     """
-    from .. import __version__
-    from ..noise import add_sensor_noise
-    from ..simulate import simulate
-
-    if fault not in FAULTS:
-        raise UsageError(f"--fault must be one of {', '.join(FAULTS)}, got {fault!r}")
-    check_positive("--width-mm", width_mm)
-    check_nonnegative("--depth-um", depth_um)
-    check_positive("--rpm", rpm)
-    check_positive("--duration", duration)
-    check_positive("--fs", fs)
-    check_positive("--step-deg", step_deg)
-    if noise_snr_db is not None and noise_rms is not None:
-        raise UsageError("--noise-snr-db and --noise-rms: give at most one of them")
-    if noise_snr_db is not None:
-        check_finite("--noise-snr-db", noise_snr_db)
-    if noise_rms is not None:
-        check_nonnegative("--noise-rms", noise_rms)
-    if seed < 0:
-        raise UsageError(f"--seed must be zero or positive, got {seed}")
-
-    width_m, depth_m = (0.0, 0.0) if fault == "none" else (width_mm * 1e-3, depth_um * 1e-6)
-    defect = make_defect(fault, width_m, depth_m)
-    label = label or f"simulating {_FAULT_TEXT[fault]}"
-    bar = ProgressBar(label, enabled=not quiet)
-    import jax
-
-    with bar:
-        sim = simulate(
-            defect,
-            rpm=rpm,
-            duration=duration,
-            fs=fs,
-            step_deg=step_deg,
-            bearing_name=bearing,
-            progress=None if quiet else bar,
-        )
-        clean = np.asarray(sim.signal)  # blocks until the run is done
-        jax.effects_barrier()  # and every progress callback has been delivered
-    signal = clean
-    if noise_snr_db is not None or noise_rms is not None:
-        signal = np.asarray(add_sensor_noise(clean, snr_db=noise_snr_db, rms=noise_rms, seed=seed))
-    nan = math.nan
-    record = {
-        "signal": signal,
-        "accel_x": np.asarray(sim.accel_x),
-        "accel_y": np.asarray(sim.accel_y),
-        "fs": np.float64(fs),
-        "rpm": np.float64(rpm),
-        "duration": np.float64(duration),
-        "fault": np.str_(fault),
-        "width_m": np.float64(width_m),
-        "depth_m": np.float64(depth_m),
-        "bearing": np.str_(bearing),
-        "step_deg": np.float64(step_deg),
-        "noise_snr_db": np.float64(nan if noise_snr_db is None else noise_snr_db),
-        "noise_rms": np.float64(nan if noise_rms is None else noise_rms),
-        "seed": np.int64(seed),
-        "version": np.str_(__version__),
-    }
-    return record, clean
+    check_positive("--width-mm", args.width_mm)
+    check_nonnegative("--depth-um", args.depth_um)
+    check_positive("--rpm", args.rpm)
+    check_run_options(args)
+    defect = make_defect(fault, args.width_mm * 1e-3, args.depth_um * 1e-6)
+    noise = _noise(args)
+    label = label or f"simulating {defect_type(fault).description}"
+    run = dict(duration=args.duration, fs=args.fs, bearing=args.bearing, step_deg=args.step_deg)
+    with ProgressBar(label, enabled=not args.quiet) as bar:
+        progress = None if args.quiet else bar
+        return simulate_record(defect, rpm=args.rpm, **run, noise=noise, progress=progress)
 
 
-def save_record(path: str | Path, record: dict) -> Path:
-    """Write the record to exactly `path` (np.savez would append .npz to other names)."""
-    path = Path(path)
-    with open(path, "wb") as f:
-        np.savez(f, **record)
-    return path
+def _noise(args: argparse.Namespace) -> SensorNoise:
+    """The sensor noise of --noise-snr-db / --noise-rms and --seed, checked."""
+    if args.noise_snr_db is not None:
+        check_finite("--noise-snr-db", args.noise_snr_db)
+    if args.noise_rms is not None:
+        check_nonnegative("--noise-rms", args.noise_rms)
+    if args.seed < 0:
+        raise UsageError(f"--seed must be zero or positive, got {args.seed}")
+    return SensorNoise(args.noise_snr_db, args.noise_rms, args.seed)
 
 
 def rms(x: np.ndarray) -> float:
@@ -239,20 +167,7 @@ def run(args: argparse.Namespace) -> int:
     out = check_output_file("--out", args.out)
     plot = None if args.plot is None else check_output_file("--plot", args.plot)
     start = time.monotonic()
-    record, clean = simulate_record(
-        fault=args.fault,
-        width_mm=args.width_mm,
-        depth_um=args.depth_um,
-        rpm=args.rpm,
-        duration=args.duration,
-        fs=args.fs,
-        bearing=args.bearing,
-        step_deg=args.step_deg,
-        noise_snr_db=args.noise_snr_db,
-        noise_rms=args.noise_rms,
-        seed=args.seed,
-        quiet=args.quiet,
-    )
+    record, clean = simulate_args(args, args.fault)
     seconds = time.monotonic() - start
     save_record(out, record)
     if plot is not None:

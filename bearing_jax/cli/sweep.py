@@ -13,9 +13,9 @@ import math
 import time
 from pathlib import Path
 
-from ..defects import DEFECT_FAULTS
-from ._common import ProgressBar, UsageError, check_positive, note, print_json
-from .simulate import add_run_options
+from ..defects import DEFECT_FAULTS, defect_type
+from ._common import ProgressBar, UsageError, note, print_json
+from .simulate import add_run_options, check_run_options
 
 PLOT_NAME = "line_amplitude.png"
 
@@ -127,9 +127,7 @@ def run(args: argparse.Namespace) -> int:
     widths = [w * 1e-3 for w in parse_list("--widths-mm", args.widths_mm)]
     depths = [d * 1e-6 for d in parse_list("--depths-um", args.depths_um, allow_zero=True)]
     rpms = parse_list("--rpms", args.rpms)
-    check_positive("--duration", args.duration)
-    check_positive("--fs", args.fs)
-    check_positive("--step-deg", args.step_deg)
+    check_run_options(args)
     if args.chunk_size is not None and args.chunk_size < 1:
         raise UsageError(f"--chunk-size must be a positive integer, got {args.chunk_size}")
     out = _out_dir(args.out)
@@ -185,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
     bad = int((~result.finite).sum())
     if bad:
         print(f"warning: {bad} configuration(s) did not stay finite (NaN features)")
-    line = {"outer": "BPFO", "inner": "BPFI", "ball": "2BSF"}[args.fault]
+    line = defect_type(args.fault).family
     for j, rpm in enumerate(rpms):
         print(f"{line} line amplitude (m/s^2) at {rpm:g} rpm, rows width (mm), columns depth (um)")
         print("        " + "".join(f"{d * 1e6:>9.3g}" for d in depths))

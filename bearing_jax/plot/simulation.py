@@ -9,38 +9,35 @@ and for a healthy bearing, BPFI with its +-fr sidebands and fr, 2 fr for an inne
 
 from __future__ import annotations
 
-import math
 import os
 from typing import NamedTuple
 
 import numpy as np
 from jax.typing import ArrayLike
 
-from ..defects import AbstractDefect, BallDefect, InnerRaceDefect, NoDefect, OuterRaceDefect
-from ..defects import FAULTS
+from ..defects import FAULTS, AbstractDefect, defect_type
 from ..geometry import BearingGeometry, FaultFrequencies, fault_frequencies
 from ..geometry import bearing as _geometry
 from ..signal import envelope_spectrum
+from ._common import agg_figure, checked_positive, checked_signal, label_line, plot_waveform, save
 
-_TITLES = {
-    "none": "Healthy bearing",
-    "outer": "Outer-race fault",
-    "inner": "Inner-race fault",
-    "ball": "Ball fault",
-}
-_DEFECT_NAMES = {
-    NoDefect: "none",
-    OuterRaceDefect: "outer",
-    InnerRaceDefect: "inner",
-    BallDefect: "ball",
-}
+__all__ = [
+    "FAULTS",
+    "MarkedLine",
+    "fault_frequency",
+    "fault_lines",
+    "fault_name",
+    "plot_simulation",
+]
+
+_SHAFT_LINES = (1, 2)  # multiples of fr marked for a fault that turns with the shaft
 
 
 class MarkedLine(NamedTuple):
     """One expected line of the envelope spectrum.
 
     Attributes:
-        label: e.g. "BPFO", "2×BPFO", "BPFI−fr", "fr".
+        label: the defect types' line names, e.g. "BPFO", "2BPFO", "BPFI-fr", "fr".
         freq_hz: its frequency (Hz).
         kind: "harmonic" (the fault frequency and its multiples), "sideband" or "shaft" (a
             rotation rate: fr, or the cage rate FTF).
@@ -53,17 +50,14 @@ class MarkedLine(NamedTuple):
 
 def fault_name(fault: str | AbstractDefect | None) -> str:
     """ "none", "outer", "inner" or "ball", from that name or from a defect object."""
-    if fault is None:
-        return "none"
-    if isinstance(fault, AbstractDefect):
-        for cls, name in _DEFECT_NAMES.items():
-            if isinstance(fault, cls):
-                return name
-        raise ValueError(f"fault: no figure for defects of type {type(fault).__name__}")
-    name = str(fault).lower()
-    if name not in FAULTS:
-        raise ValueError(f"unknown fault {fault!r}: choose one of {', '.join(FAULTS)}")
-    return name
+    return defect_type(fault).fault
+
+
+def fault_title(fault: str | AbstractDefect | None) -> str:
+    """ "Healthy bearing", "Outer-race fault", ...: a fault in words, for a title."""
+    cls = defect_type(fault)
+    noun = "bearing" if cls.fault == "none" else "fault"
+    return f"{cls.description} {noun}".capitalize()
 
 
 def _as_dict(frequencies: FaultFrequencies | dict) -> dict[str, float]:
@@ -72,21 +66,22 @@ def _as_dict(frequencies: FaultFrequencies | dict) -> dict[str, float]:
     return {k: float(frequencies[k]) for k in ("fr", "ftf", "bpfo", "bpfi", "bsf")}
 
 
+def _rate(frequencies: dict[str, float], name: str) -> float:
+    """A rate named as the defect types name it ("BPFO", "BSF", "fr", "FTF"), in Hz."""
+    return frequencies[name.lower()]
+
+
 def fault_frequency(
     fault: str | AbstractDefect | None, frequencies: FaultFrequencies | dict
 ) -> tuple[str, float]:
     """The characteristic line of a fault: ("BPFO", Hz), ("BPFI", Hz) or ("2BSF", Hz).
 
     A healthy bearing ("none") gets BPFO: its varying compliance vibrates at the ball-pass
-    frequency (physics.md). `frequencies` is `fault_frequencies(...)` or its `as_dict()`.
+    frequency (docs/model.md). `frequencies` is `fault_frequencies(...)` or its `as_dict()`.
     """
-    f = _as_dict(frequencies)
-    name = fault_name(fault)
-    if name == "inner":
-        return "BPFI", f["bpfi"]
-    if name == "ball":
-        return "2BSF", 2.0 * f["bsf"]
-    return "BPFO", f["bpfo"]
+    cls = defect_type(fault)
+    base = cls.family.lstrip("0123456789")
+    return cls.family, cls.harmonic_order(1) * _rate(_as_dict(frequencies), base)
 
 
 def fault_lines(
@@ -94,34 +89,29 @@ def fault_lines(
     frequencies: FaultFrequencies | dict,
     n_harmonics: int = 5,
 ) -> list[MarkedLine]:
-    """The lines to mark for a fault: `n_harmonics` multiples of its characteristic frequency;
-    for an inner-race fault also the +-fr sidebands of each and the shaft lines fr, 2 fr (the
-    defect turns with the shaft); for a ball fault the +-FTF sidebands and FTF (the ball goes
-    round with the cage)."""
+    """The lines to mark for a fault: `n_harmonics` multiples of its characteristic frequency
+    and, for a defect with sidebands, the sidebands of each and the modulating rate: for an
+    inner-race fault +-fr and fr, 2 fr (the defect turns with the shaft); for a ball fault
+    +-FTF and FTF (the ball goes round with the cage)."""
     f = _as_dict(frequencies)
-    label, f0 = fault_frequency(fault, f)
-    lines = []
-    for k in range(1, n_harmonics + 1):
-        if label == "2BSF":
-            text = "2BSF" if k == 1 else f"{2 * k}BSF"
-        else:
-            text = label if k == 1 else f"{k}×{label}"
-        lines.append(MarkedLine(text, k * f0, "harmonic"))
-    if fault_name(fault) == "inner":
-        fr = f["fr"]
-        for k in range(1, n_harmonics + 1):
-            base = label if k == 1 else f"{k}×{label}"
-            lines.append(MarkedLine(f"{base}−fr", k * f0 - fr, "sideband"))
-            lines.append(MarkedLine(f"{base}+fr", k * f0 + fr, "sideband"))
-        lines.append(MarkedLine("fr", fr, "shaft"))
-        lines.append(MarkedLine("2fr", 2.0 * fr, "shaft"))
-    elif fault_name(fault) == "ball":
-        ftf = f["ftf"]
-        for k in range(1, n_harmonics + 1):
-            base = f"{2 * k}BSF"
-            lines.append(MarkedLine(f"{base}−FTF", k * f0 - ftf, "sideband"))
-            lines.append(MarkedLine(f"{base}+FTF", k * f0 + ftf, "sideband"))
-        lines.append(MarkedLine("FTF", ftf, "shaft"))
+    cls = defect_type(fault)
+    _, f0 = fault_frequency(cls, f)
+    orders = range(1, n_harmonics + 1)
+    lines = [MarkedLine(cls.harmonic_label(k), k * f0, "harmonic") for k in orders]
+    if cls.sideband_name is None:
+        return lines
+    spacing = _rate(f, cls.sideband_name)
+    for k in orders:
+        for sign in (-1, 1):
+            lines.append(
+                MarkedLine(cls.sideband_label(k, sign), k * f0 + sign * spacing, "sideband")
+            )
+    if cls.sideband_name == "fr":
+        lines += [
+            MarkedLine("fr" if m == 1 else f"{m}fr", m * spacing, "shaft") for m in _SHAFT_LINES
+        ]
+    else:
+        lines.append(MarkedLine(cls.sideband_name, spacing, "shaft"))
     return lines
 
 
@@ -166,88 +156,82 @@ def plot_simulation(
     Returns:
         The `matplotlib.figure.Figure` (Agg canvas; no pyplot state is created).
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-
-    x = np.asarray(signal, dtype=float)
-    if x.ndim != 1 or x.size < 8:
-        raise ValueError(f"signal must be 1-D with at least 8 samples, got shape {x.shape}")
-    for name, value in (("fs", fs), ("rpm", rpm), ("revolutions", revolutions)):
-        if not (math.isfinite(float(value)) and float(value) > 0):
-            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    fs, rpm = float(fs), float(rpm)
+    x = checked_signal(signal, 8)
+    fs, rpm = checked_positive("fs", fs), checked_positive("rpm", rpm)
+    checked_positive("revolutions", revolutions)
     geometry = _geometry(bearing)
     freqs = fault_frequencies(geometry, rpm).as_dict()
-    name = fault_name(fault)
-    label0, f0 = fault_frequency(name, freqs)
-    lines = fault_lines(name, freqs, n_harmonics)
+    cls = defect_type(fault)
 
-    fig = Figure(figsize=(9.0, 6.5), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = agg_figure((9.0, 6.5))
     ax_t, ax_e = fig.subplots(2, 1)
+    _waveform_panel(ax_t, x, fs, rpm, revolutions)
+    _envelope_panel(ax_e, x, fs, cls, freqs, band, n_harmonics)
+    if title is None:
+        title = f"{fault_title(cls)}: {geometry.name} bearing, {rpm:g} rpm, fs {fs:g} Hz"
+    fig.suptitle(title)
+    return save(fig, path, dpi)
 
-    # Waveform: a few shaft revolutions.
-    period = 60.0 / rpm
-    n_show = int(min(x.size, max(8, round(revolutions * period * fs))))
-    t = np.arange(n_show) / fs
-    ax_t.plot(t, x[:n_show], color="k", linewidth=0.6)
-    for k in range(1, int(n_show / fs / period) + 1):
-        ax_t.axvline(k * period, color="0.6", linewidth=0.6, linestyle=":")
-    shown = n_show / fs / period
-    ax_t.set_title(
+
+def _waveform_panel(ax, x, fs, rpm, revolutions) -> None:
+    shown = plot_waveform(ax, x, fs, rpm, revolutions, min_samples=8)
+    ax.set_title(
         f"Time waveform: {shown:.3g} shaft revolutions (dotted: one revolution, "
-        f"{period * 1e3:.3g} ms); rms {np.sqrt(np.mean(x**2)):.3g} m/s²",
+        f"{60.0 / rpm * 1e3:.3g} ms); rms {np.sqrt(np.mean(x**2)):.3g} m/s²",
         fontsize=10,
     )
-    ax_t.set_xlabel("Time (s)")
-    ax_t.set_ylabel("Acceleration (m/s²)")
-    ax_t.set_xlim(0.0, t[-1])
-    ax_t.grid(alpha=0.3)
+    ax.set_xlabel("Time (s)")
+    ax.set_ylabel("Acceleration (m/s²)")
 
-    # Envelope spectrum, Hann window so that lines between bins do not smear.
+
+def _envelope_panel(ax, x, fs, cls, freqs, band, n_harmonics) -> None:
+    """The envelope spectrum (Hann window, so that lines between bins do not smear) up to
+    `n_harmonics + 0.5` times the fault frequency, the fault's lines marked."""
+    label0, f0 = fault_frequency(cls, freqs)
     fe, ae = envelope_spectrum(x, fs, band, window="hann")
     fe, ae = np.asarray(fe), np.asarray(ae)
     f_max = (n_harmonics + 0.5) * f0
     keep = fe <= f_max
-    ax_e.plot(fe[keep], ae[keep], color="k", linewidth=0.8)
+    ax.plot(fe[keep], ae[keep], color="k", linewidth=0.8)
     visible = ae[3 : max(4, int(np.sum(keep)))]
     top = float(np.max(visible)) if visible.size else 1.0
-    ax_e.set_xlim(0.0, f_max)
-    ax_e.set_ylim(0.0, 1.25 * top if top > 0 else 1.0)
-    # Each marked line, and the largest bin near it (the line actually found), labelled there.
+    ax.set_xlim(0.0, f_max)
+    ax.set_ylim(0.0, 1.25 * top if top > 0 else 1.0)
     df = fe[1] - fe[0]
-    search = max(1.5 * df, 0.02 * f0)
+    _mark_lines(ax, fe, ae, fault_lines(cls, freqs, n_harmonics), f_max, max(1.5 * df, 0.02 * f0))
+    ax.set_xlabel("Frequency (Hz)")
+    ax.set_ylabel("Envelope amplitude (m/s²)")
+    band_text = "whole band" if band is None else f"band {band[0]:g}–{band[1]:g} Hz"
+    ax.set_title(
+        f"Envelope spectrum ({band_text}, Hann, {df:.3g} Hz resolution); {label0} = {f0:.1f} Hz",
+        fontsize=10,
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(
+        handles=_legend(cls, freqs, label0, f0), loc="upper right", fontsize=8, framealpha=0.9
+    )
+
+
+def _mark_lines(ax, fe, ae, lines, f_max, search) -> None:
+    """Each marked line, and the largest bin within `search` Hz of it (the line actually
+    found), labelled there; sidebands unlabelled."""
     for line in lines:
         if line.freq_hz <= 0 or line.freq_hz > f_max:
             continue
-        ax_e.axvline(line.freq_hz, **_STYLE[line.kind])
+        ax.axvline(line.freq_hz, **_STYLE[line.kind])
         if line.kind == "sideband":
             continue
         near = np.flatnonzero(np.abs(fe - line.freq_hz) <= search)
         k = near[np.argmax(ae[near])]
         color = _STYLE[line.kind]["color"]
         if line.kind == "harmonic":
-            ax_e.plot(fe[k], ae[k], "o", color=color, markersize=4, markerfacecolor="none")
-        ax_e.annotate(
-            line.label,
-            (fe[k], ae[k]),
-            xytext=(0, 4),
-            textcoords="offset points",
-            ha="center",
-            va="bottom",
-            fontsize=8,
-            color=color,
-            bbox=dict(facecolor="white", edgecolor="none", alpha=0.7, pad=0.5),
-        )
-    ax_e.set_xlabel("Frequency (Hz)")
-    ax_e.set_ylabel("Envelope amplitude (m/s²)")
-    band_text = "whole band" if band is None else f"band {band[0]:g}–{band[1]:g} Hz"
-    ax_e.set_title(
-        f"Envelope spectrum ({band_text}, Hann, {df:.3g} Hz resolution); {label0} = {f0:.1f} Hz",
-        fontsize=10,
-    )
-    ax_e.grid(alpha=0.3)
+            ax.plot(fe[k], ae[k], "o", color=color, markersize=4, markerfacecolor="none")
+        label_line(ax, line.label, (fe[k], ae[k]), color, dy=4, fontsize=8, alpha=0.7, pad=0.5)
+
+
+def _legend(cls, freqs, label0, f0) -> list:
+    from matplotlib.lines import Line2D
+
     handles = [
         Line2D([], [], **_STYLE["harmonic"], label=f"{label0} = {f0:.1f} Hz and harmonics"),
         Line2D(
@@ -260,23 +244,17 @@ def plot_simulation(
             label="largest bin near each harmonic",
         ),
     ]
-    if name == "inner":
-        handles += [
-            Line2D([], [], **_STYLE["sideband"], label=f"k×BPFI ± fr (fr = {freqs['fr']:.1f} Hz)"),
-            Line2D([], [], **_STYLE["shaft"], label="fr, 2fr (shaft rate)"),
-        ]
-    elif name == "ball":
+    rate = cls.sideband_name
+    if rate is not None:
+        spacing = _rate(freqs, rate)
+        shaft = "fr, 2fr (shaft rate)" if rate == "fr" else f"{rate} (cage rate)"
         handles += [
             Line2D(
-                [], [], **_STYLE["sideband"], label=f"2k×BSF ± FTF (FTF = {freqs['ftf']:.1f} Hz)"
+                [],
+                [],
+                **_STYLE["sideband"],
+                label=f"{label0} harmonics ± {rate} ({rate} = {spacing:.1f} Hz)",
             ),
-            Line2D([], [], **_STYLE["shaft"], label="FTF (cage rate)"),
+            Line2D([], [], **_STYLE["shaft"], label=shaft),
         ]
-    ax_e.legend(handles=handles, loc="upper right", fontsize=8, framealpha=0.9)
-
-    if title is None:
-        title = f"{_TITLES[name]}: {geometry.name} bearing, {rpm:g} rpm, fs {fs:g} Hz"
-    fig.suptitle(title)
-    if path is not None:
-        fig.savefig(os.fspath(path), dpi=dpi)
-    return fig
+    return handles

@@ -10,6 +10,8 @@ import os
 
 import numpy as np
 
+from ..defects import defect_type
+
 _LABELS = {
     "line_amplitude": ("{line} line amplitude", "m/s²"),
     "line_prominence_db": ("{line} line prominence", "dB"),
@@ -17,12 +19,6 @@ _LABELS = {
     "kurtosis": ("kurtosis", "-"),
     "crest_factor": ("crest factor", "-"),
 }
-_LINE = {"outer": "BPFO", "inner": "BPFI", "ball": "2BSF"}
-
-
-def _line_name(fault: str, order: int) -> str:
-    base = _LINE.get(fault, "fault")
-    return base if order == 1 else f"{order}×{base}"
 
 
 def plot_sweep(
@@ -119,13 +115,15 @@ def plot_sweep(
                         fontsize=7,
                         color="black" if np.isfinite(v) and v > mid else "white",
                     )
+    cls = defect_type(result.fault)
     name, unit = _LABELS[quantity]
-    name = name.format(line=_line_name(result.fault, order))
+    name = name.format(line=cls.harmonic_label(order))
     fig.colorbar(image, ax=list(axes), label=f"{name} ({unit})", shrink=0.9)
     if title is None:
         title = (
-            f"{result.fault}-race fault" if result.fault != "ball" else "ball fault"
-        ) + f": {name}, {result.bearing} bearing, {result.duration:g} s at {result.fs:g} Hz"
+            f"{cls.description} fault: {name}, {result.bearing} bearing, "
+            f"{result.duration:g} s at {result.fs:g} Hz"
+        )
     fig.suptitle(title, fontsize=11)
     if path is not None:
         fig.savefig(os.fspath(path), dpi=dpi)
