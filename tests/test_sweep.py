@@ -22,12 +22,12 @@ from bearing_jax.geometry import fault_frequencies
 from bearing_jax.sweep import (
     FEATURES,
     SweepStoreError,
-    _chunk_function,
     configurations,
     features,
     load_sweep,
     sweep,
 )
+from bearing_jax.sweep._kernel import chunk_function
 
 WIDTHS = [0.2e-3, 0.4e-3]  # m
 DEPTHS = [1e-6, 3e-6, 6e-6]  # m
@@ -275,7 +275,7 @@ def test_explicit_list_of_configurations():
 
 def test_cli_json(reference, tmp_path, capsys):
     result, _ = reference
-    compiled = _chunk_function.cache_info().misses
+    compiled = chunk_function.cache_info().misses
     out = tmp_path / "run"
     # A sub-grid of the reference: same static settings, so the same compiled chunk.
     argv = [
@@ -293,7 +293,7 @@ def test_cli_json(reference, tmp_path, capsys):
     np.testing.assert_allclose(
         amp, result.gridded(result.line_amplitude[:, 0])[:, :2, :], rtol=1e-12
     )
-    assert _chunk_function.cache_info().misses == compiled  # no new compilation
+    assert chunk_function.cache_info().misses == compiled  # no new compilation
     assert "configs" in stderr and "/s" in stderr and "remaining" in stderr
     assert (out / "line_amplitude.png").stat().st_size > 10_000
     assert load_sweep(out).signal.shape == (8, 1200)
