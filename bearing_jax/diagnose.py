@@ -69,8 +69,6 @@ resonator, 1 s) in white noise give 19-28 dB at SNR 0 and -5 dB, and 12-14 dB at
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -79,7 +77,11 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from . import signal as sg
-from .defects import DEFECT_FAULTS, FAULTS, defect_type
+from ._diagnosis_lines import FAMILIES, Reading, line_specs, read_band
+from ._diagnosis_lines import SHAFT_LINES as SHAFT_LINES
+from ._diagnosis_lines import SHAFT_VISIBLE_DB as SHAFT_VISIBLE_DB
+from ._diagnosis_lines import Line as Line
+from .defects import FAULTS, defect_type
 from .geometry import BearingGeometry, fault_frequencies
 from .geometry import bearing as _geometry
 
@@ -88,17 +90,16 @@ __all__ = [
     "FAULTS",
     "METHODS",
     "MIN_REVOLUTIONS",
+    "MAX_RPM_TOLERANCE",
     "MIN_SAMPLES",
     "SHAFT_LINES",
     "SHAFT_VISIBLE_DB",
     "Diagnosis",
-    "HarmonicTable",
     "Line",
     "candidate_bands",
     "diagnose",
     "diagnose_recording",
     "fault_harmonics",
-    "harmonic_table",
     "kurtogram_levels",
     "min_bandwidth_hz",
     "view_signal",
@@ -109,14 +110,8 @@ METHODS = ("auto", "prewhitened", "raw")
 
 _VIEW_TEXT = {"prewhitened": "pre-whitened signal", "raw": "raw signal"}
 
-SHAFT_LINES = ("fr", "2fr", "3fr")
-"""Names of the shaft lines read (and reported last) in every band."""
-
 DEFAULT_THRESHOLD_DB = 14.0
 """Evidence (dB) a family needs to be diagnosed (calibration: module docstring)."""
-
-SHAFT_VISIBLE_DB = 10.0
-"""Mean prominence (dB) of fr, 2 fr, 3 fr above which shaft harmonics are masked."""
 
 MIN_REVOLUTIONS = 10.0
 """Shortest signal accepted, in shaft revolutions (the SES then resolves fr / 10)."""
@@ -124,27 +119,8 @@ MIN_REVOLUTIONS = 10.0
 MIN_SAMPLES = 1024
 """Shortest signal accepted, in samples."""
 
-_SIDEBAND_WEIGHT = 0.25
-_SEARCH_BINS = 1.0  # each line is searched within +-1 bin of its frequency at a grid speed
-_MAX_BINS = 2
-_MASK_BINS = 1.0
-_MASK_FRACTION = 1e-3
-_FIT_MIN_DB = 6.0  # lines weaker than this (over the local median) do not steer the speed fit
-_FAMILIES = DEFECT_FAULTS
-
-
-class Line(NamedTuple):
-    """One spectral line read off the squared envelope spectrum.
-
-    Attributes:
-        name: e.g. "BPFO", "2BPFO", "BPFI-fr", "4BSF+FTF", "fr".
-        hz: the interpolated frequency of the peak found (Hz).
-        prominence_db: its amplitude over the local median of the spectrum (dB).
-    """
-
-    name: str
-    hz: float
-    prominence_db: float
+MAX_RPM_TOLERANCE = 0.1
+"""Largest relative speed uncertainty `diagnose` searches."""
 
 
 class Diagnosis(eqx.Module):
@@ -224,40 +200,6 @@ class Diagnosis(eqx.Module):
 
 
 # ---------------------------------------------------------------------------------------------
-# The lines of each family, in Hz per rpm
-# ---------------------------------------------------------------------------------------------
-
-
-class _LineSpec(NamedTuple):
-    name: str
-    family: str  # "outer", "inner", "ball", "cage" or "shaft"
-    hz_per_rpm: float
-    weight: float  # in its order's strength (0: reported only)
-    order: int  # the harmonic order k it belongs to
-
-
-def _line_specs(geometry: BearingGeometry, n_harmonics: int) -> list[_LineSpec]:
-    per_rpm = fault_frequencies(geometry, 1.0).as_dict()
-    fr, ftf = per_rpm["fr"], per_rpm["ftf"]
-    specs = []
-    for family in _FAMILIES:
-        cls = defect_type(family)
-        f0 = float(cls.fault_frequency(geometry, 1.0))
-        orders = range(1, n_harmonics + 1)
-        specs += [_LineSpec(cls.harmonic_label(k), family, k * f0, 1.0, k) for k in orders]
-        if cls.sideband_name is not None:
-            spacing = float(cls.sideband_frequency(geometry, 1.0))
-            for k in orders:
-                for sign in (-1, 1):
-                    name = cls.sideband_label(k, sign)
-                    hz = k * f0 + sign * spacing
-                    specs.append(_LineSpec(name, family, hz, _SIDEBAND_WEIGHT, k))
-    specs.append(_LineSpec("FTF", "cage", ftf, 0.0, 1))
-    specs += [_LineSpec(name, "shaft", k * fr, 1.0, k) for k, name in enumerate(SHAFT_LINES, 1)]
-    return specs
-
-
-# ---------------------------------------------------------------------------------------------
 # Views and bands
 # ---------------------------------------------------------------------------------------------
 
@@ -313,134 +255,14 @@ def candidate_bands(
     return sorted(out, key=lambda c: -c[1])
 
 
-@jax.jit
-def _band_spectrum(y, fs, f_lo, f_hi):
-    return sg.squared_envelope_spectrum(y, fs, (f_lo, f_hi), window="hann")
-
-
-@jax.jit
-def _read_lines(freqs, spectrum, nominal_hz, search_hz):
-    """Interpolated frequency and prominence (dB) of the line nearest each of `nominal_hz`."""
-
-    def one(f):
-        hz, _ = sg.line_amplitude(freqs, spectrum, f, search_hz, window="hann", max_bins=_MAX_BINS)
-        prom = sg.prominence_db(freqs, spectrum, f, search_hz, window="hann", max_bins=_MAX_BINS)
-        return hz, prom
-
-    return jax.vmap(one)(nominal_hz)
-
-
-# ---------------------------------------------------------------------------------------------
-# Evidence in one band
-# ---------------------------------------------------------------------------------------------
-
-
-class _Reading(NamedTuple):
-    """What one view and band showed."""
-
-    method: str
-    band_hz: tuple[float, float]
-    evidence: dict[str, float]
-    family_rpm: dict[str, float]
-    lines: dict[str, list[Line]]  # family (and "shaft") -> lines at its best speed
-    shaft_rpm: float | None  # speed of the shaft lines, where visible
-
-
-def _family_evidence(strength: np.ndarray) -> np.ndarray:
-    """Mean over harmonic orders (last axis) of their strengths (dB), the strongest counted
-    no higher than the second strongest."""
-    if strength.shape[-1] < 2:
-        return strength[..., 0]
-    s = np.sort(strength, axis=-1)
-    s[..., -1] = s[..., -2]
-    return s.mean(axis=-1)
-
-
-def _best_index(values: np.ndarray) -> int:
-    """Index of the maximum; of tied maxima (neighbouring speeds reading the same bins), the
-    middle one."""
-    ties = np.flatnonzero(values >= values.max() - 1e-9)
-    return int(ties[len(ties) // 2])
-
-
-def _fit_rpm(hz, prominence_db, hz_per_rpm, fallback: float) -> float:
-    """Speed (rev/min) whose lines best fit the interpolated frequencies `hz`: least squares
-    through the origin of `hz = rpm * hz_per_rpm`, weighted by prominence over `_FIT_MIN_DB`;
-    `fallback` where no line is that prominent."""
-    w = np.clip(np.asarray(prominence_db) - _FIT_MIN_DB, 0.0, None)
-    c = np.asarray(hz_per_rpm)
-    if not np.any(w > 0):
-        return float(fallback)
-    return float(np.sum(w * c * np.asarray(hz)) / np.sum(w * c * c))
-
-
-def _grid(rpm: float, tolerance: float, top_hz_per_rpm: float, df: float) -> np.ndarray:
-    """Speeds searched: the highest line moves at most half a bin a step (the count rounded up
-    to a power of two plus one, so that few sizes compile)."""
-    if tolerance == 0:
-        return np.array([rpm])
-    steps = 2.0 * tolerance * rpm * top_hz_per_rpm / (0.5 * df)
-    n = 2 ** max(4, math.ceil(math.log2(max(steps, 1.0)))) + 1
-    return rpm * np.linspace(1.0 - tolerance, 1.0 + tolerance, n)
-
-
-def _read_band(y, fs, rpm, band, tolerance, n_harmonics, method, specs) -> _Reading:
-    freqs, spectrum = _band_spectrum(y, fs, band[0], band[1])
-    df = fs / y.shape[-1]
-    hz_per_rpm = np.array([s.hz_per_rpm for s in specs])
-    family = np.array([s.family for s in specs])
-    weight = np.array([s.weight for s in specs])
-    order = np.array([s.order for s in specs])
-    grid = _grid(rpm, tolerance, float(hz_per_rpm.max()), df)
-    nominal = grid[:, None] * hz_per_rpm[None, :]
-    hz, prom = _read_lines(freqs, spectrum, jnp.asarray(nominal.ravel()), _SEARCH_BINS * df)
-    hz = np.asarray(hz).reshape(nominal.shape)
-    prom = np.asarray(prom).reshape(nominal.shape)
-    score = np.clip(prom, 0.0, None)
-
-    # Shaft lines: where visible, fault lines on a shaft harmonic are ambiguous (count 0 dB).
-    shaft = np.flatnonzero(family == "shaft")
-    j_shaft = _best_index(score[:, shaft].mean(axis=1))
-    shaft_rpm = None
-    if score[j_shaft, shaft].mean() >= SHAFT_VISIBLE_DB:
-        shaft_rpm = _fit_rpm(hz[j_shaft, shaft], prom[j_shaft, shaft], hz_per_rpm[shaft], rpm)
-        fr = shaft_rpm / 60.0
-        k = np.maximum(np.round(hz / fr), 1.0)
-        ambiguous = np.abs(hz - k * fr) <= _MASK_BINS * df + _MASK_FRACTION * k * fr
-        score = np.where(ambiguous & np.isin(family, _FAMILIES)[None, :], 0.0, score)
-
-    evidence, family_rpm, lines = {}, {}, {}
-    for name in _FAMILIES:
-        strength = np.stack(
-            [
-                score[:, sel] @ weight[sel] / weight[sel].sum()
-                for k in range(1, n_harmonics + 1)
-                for sel in [(family == name) & (order == k)]
-            ],
-            axis=1,
-        )
-        e = _family_evidence(strength)
-        j = _best_index(e)
-        cols = np.flatnonzero(family == name)
-        evidence[name] = float(e[j])
-        family_rpm[name] = _fit_rpm(hz[j, cols], prom[j, cols], hz_per_rpm[cols], grid[j])
-        if name == "ball":
-            cols = np.append(cols, np.flatnonzero(family == "cage"))
-        lines[name] = [Line(specs[c].name, float(hz[j, c]), float(prom[j, c])) for c in cols]
-    lines["shaft"] = [
-        Line(specs[c].name, float(hz[j_shaft, c]), float(prom[j_shaft, c])) for c in shaft
-    ]
-    return _Reading(method, band, evidence, family_rpm, lines, shaft_rpm)
-
-
-def _read_view(x, fs, rpm, geometry, tolerance, n_harmonics, method, specs) -> list[_Reading]:
+def _read_view(x, fs, rpm, geometry, tolerance, n_harmonics, method, specs) -> list[Reading]:
     y = view_signal(x, method)
     bw_min = min_bandwidth_hz(geometry, rpm, n_harmonics, tolerance)
     kurtogram = sg.fast_kurtogram(y, fs, kurtogram_levels(y.shape[-1], fs, bw_min))
     bands = [band for band, _, _ in candidate_bands(kurtogram, fs, bw_min)]
     if method == "raw":
         bands = bands[:1]  # raw bands may hold tones: only the most impulsive one
-    return [_read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs) for b in bands]
+    return [read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs) for b in bands]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -522,8 +344,10 @@ def diagnose(
     rpm = _positive("rpm", rpm)
     geometry = _geometry(bearing)
     tolerance = float(rpm_tolerance)
-    if not (math.isfinite(tolerance) and 0.0 <= tolerance <= 0.1):
-        raise ValueError(f"rpm_tolerance must be in [0, 0.1], got {rpm_tolerance!r}")
+    if not (math.isfinite(tolerance) and 0.0 <= tolerance <= MAX_RPM_TOLERANCE):
+        raise ValueError(
+            f"rpm_tolerance must be in [0, {MAX_RPM_TOLERANCE:g}], got {rpm_tolerance!r}"
+        )
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     if isinstance(n_harmonics, bool) or int(n_harmonics) != n_harmonics or n_harmonics < 1:
@@ -538,17 +362,30 @@ def diagnose(
         )
     x = _checked_signal(signal, fs, rpm)
 
-    specs = _line_specs(geometry, n_harmonics)
+    specs = line_specs(geometry, n_harmonics)
     methods = ("prewhitened", "raw") if method == "auto" else (method,)
     readings = [
         r
         for m in methods
         for r in _read_view(x, fs, rpm, geometry, tolerance, n_harmonics, m, specs)
     ]
-    best = {f: max(readings, key=lambda r, f=f: r.evidence[f]) for f in _FAMILIES}
-    evidence = {f: best[f].evidence[f] for f in _FAMILIES}
-    family_rpm = {f: best[f].family_rpm[f] for f in _FAMILIES}
-    ranked = sorted(_FAMILIES, key=lambda f: -evidence[f])
+    return Diagnosis(
+        fs=fs,
+        threshold_db=threshold_db,
+        rpm_given=rpm,
+        bearing=geometry.name,
+        min_band_hz=bw_min,
+        **_decide(readings, threshold_db, rpm),
+    )
+
+
+def _decide(readings: list[Reading], threshold_db: float, rpm: float) -> dict:
+    """The decision (module docstring) from every view and band's reading: the `Diagnosis`
+    fields it determines."""
+    best = {f: max(readings, key=lambda r, f=f: r.evidence[f]) for f in FAMILIES}
+    evidence = {f: best[f].evidence[f] for f in FAMILIES}
+    family_rpm = {f: best[f].family_rpm[f] for f in FAMILIES}
+    ranked = sorted(FAMILIES, key=lambda f: -evidence[f])
     top, second = ranked[0], ranked[1]
     reading = best[top]
     if evidence[top] >= threshold_db:
@@ -559,22 +396,15 @@ def diagnose(
         fault = "none"
         margin = threshold_db - evidence[top]
         rpm_out = reading.shaft_rpm if reading.shaft_rpm is not None else rpm
-    confidence = float(np.clip(1.0 - 10.0 ** (-margin / 10.0), 0.0, 1.0))
-    lines = [line for f in (*ranked, "shaft") for line in reading.lines[f]]
-    return Diagnosis(
+    return dict(
         fault=fault,
-        confidence=confidence,
+        confidence=float(np.clip(1.0 - 10.0 ** (-margin / 10.0), 0.0, 1.0)),
         rpm=float(rpm_out),
-        fs=fs,
         band_hz=(float(reading.band_hz[0]), float(reading.band_hz[1])),
-        lines=tuple(lines),
+        lines=tuple(line for f in (*ranked, "shaft") for line in reading.lines[f]),
         evidence_db=evidence,
         family_rpm=family_rpm,
         method=reading.method,
-        threshold_db=threshold_db,
-        rpm_given=rpm,
-        bearing=geometry.name,
-        min_band_hz=bw_min,
     )
 
 
@@ -593,7 +423,7 @@ def diagnose_recording(
 
 
 # ---------------------------------------------------------------------------------------------
-# The seed paper's Tables 2 and 3
+# Reading a diagnosis
 # ---------------------------------------------------------------------------------------------
 
 
@@ -601,81 +431,7 @@ def fault_harmonics(diagnosis: Diagnosis, fault: str, n: int = 3) -> tuple[float
     """Interpolated frequencies (Hz) of the first `n` harmonics of `fault`'s frequency
     ("outer": BPFO, 2BPFO, ...; "inner": BPFI, ...; "ball": 2BSF, 4BSF, ...) as `diagnosis`
     read them, whatever fault it diagnosed."""
-    if fault not in _FAMILIES:
-        raise ValueError(f"fault must be one of {', '.join(_FAMILIES)}, got {fault!r}")
+    if fault not in FAMILIES:
+        raise ValueError(f"fault must be one of {', '.join(FAMILIES)}, got {fault!r}")
     cls = defect_type(fault)
     return tuple(diagnosis.line(cls.harmonic_label(k)).hz for k in range(1, n + 1))
-
-
-class HarmonicTable(eqx.Module):
-    """The seed paper's Table 2 or 3: a fault frequency's harmonics from several sources.
-
-    Attributes:
-        fault: "outer", "inner" or "ball".
-        rpm: speed of the theoretical row (rev/min).
-        labels: column labels, e.g. ("BPFO", "2BPFO", "3BPFO").
-        rows: source -> harmonics (Hz) in `labels` order; the last is "theoretical".
-    """
-
-    fault: str
-    rpm: float
-    labels: tuple[str, ...]
-    rows: dict[str, tuple[float, ...]]
-
-    def deviation_percent(self, row: str, reference: str = "theoretical") -> tuple[float, ...]:
-        """`100 (row / reference - 1)` for each harmonic (%)."""
-        pairs = zip(self.rows[row], self.rows[reference], strict=True)
-        return tuple(100.0 * (a / b - 1.0) for a, b in pairs)
-
-    def to_markdown(self, digits: int = 1) -> str:
-        """The table in Markdown, with each row's deviation from the theoretical one."""
-        out = [
-            f"| N_s = {self.rpm:g} r/min | " + " | ".join(self.labels) + " | vs theory (%) |",
-            "|---" * (len(self.labels) + 2) + "|",
-        ]
-        for name, values in self.rows.items():
-            cells = " | ".join(f"{v:.{digits}f} Hz" for v in values)
-            deviation = ", ".join(f"{d:+.2f}" for d in self.deviation_percent(name))
-            out.append(f"| {name} | {cells} | {deviation} |")
-        return "\n".join(out)
-
-
-def harmonic_table(
-    fault: str,
-    rpm: float,
-    sources: Mapping[str, Diagnosis | Sequence[float]],
-    *,
-    bearing: str | BearingGeometry = "paper",
-    n_harmonics: int = 3,
-) -> HarmonicTable:
-    """Table 2 (`fault="outer"`) or 3 (`"inner"`) of the seed paper, from measurements.
-
-    Args:
-        fault: "outer", "inner" or "ball".
-        rpm: shaft speed (rev/min) of the theoretical row.
-        sources: row name (e.g. "simulated", "experimental") -> a `Diagnosis`, whose harmonics
-            of `fault` are read with `fault_harmonics`, or the harmonics themselves (Hz).
-        bearing: geometry of the theoretical row; "paper" (Table 1 of the paper: BPFO 104.3 Hz
-            at 1750 rpm) by default.
-        n_harmonics: number of columns.
-
-    Returns:
-        A `HarmonicTable`: the given rows, then "theoretical" (`fault_frequencies`, no slip).
-    """
-    if fault not in _FAMILIES:
-        raise ValueError(f"fault must be one of {', '.join(_FAMILIES)}, got {fault!r}")
-    rpm = _positive("rpm", rpm)
-    cls = defect_type(fault)
-    labels = tuple(cls.harmonic_label(k) for k in range(1, n_harmonics + 1))
-    rows: dict[str, tuple[float, ...]] = {}
-    for name, source in sources.items():
-        if isinstance(source, Diagnosis):
-            rows[name] = fault_harmonics(source, fault, n_harmonics)
-        else:
-            values = tuple(float(v) for v in source)
-            if len(values) != n_harmonics:
-                raise ValueError(f"row {name!r}: {len(values)} values for {n_harmonics} columns")
-            rows[name] = values
-    f0 = float(cls.fault_frequency(_geometry(bearing), rpm))
-    rows["theoretical"] = tuple(k * f0 for k in range(1, n_harmonics + 1))
-    return HarmonicTable(fault=fault, rpm=rpm, labels=labels, rows=rows)

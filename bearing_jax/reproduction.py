@@ -6,21 +6,26 @@ model, measured on its test rig and computed from its geometry (Table 1: d 8 mm,
 balls, contact angle 0). `PAPER_TABLES` holds those numbers as printed (Hz); `harmonic_rows`
 reads the same harmonics off the envelope spectrum of any signal (a simulation, a recording) and
 puts them beside the kinematic values of a geometry preset and the paper's three rows;
-`markdown_table` formats the result.
+`markdown_table` formats the result. `harmonic_table` builds the paper's table itself from
+several sources (a `Diagnosis`, whose lines it reads, or the harmonics in Hz) beside the
+theoretical row.
 
-Pure post-processing of arrays: this module uses `geometry` and `signal`, never the simulator.
+Pure post-processing: this module uses `geometry`, `signal` and `diagnose`'s results, never the
+simulator.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
+import equinox as eqx
 import numpy as np
 from jax.typing import ArrayLike
 
 from .defects import DEFECT_FAULTS, AbstractDefect, defect_type
+from .diagnose import Diagnosis, fault_harmonics
 from .geometry import BearingGeometry, fault_frequencies
 from .geometry import bearing as _geometry
 from .signal import (
@@ -107,6 +112,11 @@ def _fault(fault: str | AbstractDefect) -> type[AbstractDefect]:
     return cls
 
 
+def _fundamental(cls: type[AbstractDefect], bearing, rpm: float) -> float:
+    """The defect's characteristic frequency (Hz) for a geometry preset at `rpm`, no slip."""
+    return float(cls.fault_frequency(_geometry(bearing), float(rpm)))
+
+
 def paper_values(fault: str | AbstractDefect, rpm: float) -> dict[str, tuple[float, ...]] | None:
     """The paper's rows for `fault` at `rpm` (rev/min), or None if the paper has no table there."""
     name = _fault(fault).fault
@@ -157,7 +167,7 @@ def harmonic_rows(
         freqs, amps = squared_envelope_spectrum(x, fs, band, window="hann")
     else:
         raise ValueError(f"spectrum must be 'envelope' or 'squared', got {spectrum!r}")
-    f0 = float(cls.fault_frequency(_geometry(bearing), float(rpm)))
+    f0 = _fundamental(cls, bearing, rpm)
     lines = harmonics(freqs, amps, f0, n, search_hz, window="hann")
     measured = np.asarray(lines.freqs_hz, dtype=float)
     amplitude = np.asarray(lines.amplitude, dtype=float)
@@ -188,6 +198,80 @@ def harmonic_rows(
             )
         )
     return rows
+
+
+class HarmonicTable(eqx.Module):
+    """The seed paper's Table 2 or 3: a fault frequency's harmonics from several sources.
+
+    Attributes:
+        fault: "outer", "inner" or "ball".
+        rpm: speed of the theoretical row (rev/min).
+        labels: column labels, e.g. ("BPFO", "2BPFO", "3BPFO").
+        rows: source -> harmonics (Hz) in `labels` order; the last is "theoretical".
+    """
+
+    fault: str
+    rpm: float
+    labels: tuple[str, ...]
+    rows: dict[str, tuple[float, ...]]
+
+    def deviation_percent(self, row: str, reference: str = "theoretical") -> tuple[float, ...]:
+        """`100 (row / reference - 1)` for each harmonic (%)."""
+        pairs = zip(self.rows[row], self.rows[reference], strict=True)
+        return tuple(100.0 * (a / b - 1.0) for a, b in pairs)
+
+    def to_markdown(self, digits: int = 1) -> str:
+        """The table in Markdown, with each row's deviation from the theoretical one."""
+        out = [
+            f"| N_s = {self.rpm:g} r/min | " + " | ".join(self.labels) + " | vs theory (%) |",
+            "|---" * (len(self.labels) + 2) + "|",
+        ]
+        for name, values in self.rows.items():
+            cells = " | ".join(f"{v:.{digits}f} Hz" for v in values)
+            deviation = ", ".join(f"{d:+.2f}" for d in self.deviation_percent(name))
+            out.append(f"| {name} | {cells} | {deviation} |")
+        return "\n".join(out)
+
+
+def harmonic_table(
+    fault: str,
+    rpm: float,
+    sources: Mapping[str, Diagnosis | Sequence[float]],
+    *,
+    bearing: str | BearingGeometry = "paper",
+    n_harmonics: int = 3,
+) -> HarmonicTable:
+    """Table 2 (`fault="outer"`) or 3 (`"inner"`) of the seed paper, from measurements.
+
+    Args:
+        fault: "outer", "inner" or "ball".
+        rpm: shaft speed (rev/min) of the theoretical row.
+        sources: row name (e.g. "simulated", "experimental") -> a `Diagnosis`, whose harmonics
+            of `fault` are read with `fault_harmonics`, or the harmonics themselves (Hz).
+        bearing: geometry of the theoretical row; "paper" (Table 1 of the paper: BPFO 104.3 Hz
+            at 1750 rpm) by default.
+        n_harmonics: number of columns.
+
+    Returns:
+        A `HarmonicTable`: the given rows, then "theoretical" (`fault_frequencies`, no slip).
+    """
+    cls = _fault(fault)
+    rpm = float(rpm)
+    if not (math.isfinite(rpm) and rpm > 0):
+        raise ValueError(f"rpm must be a positive finite number, got {rpm!r}")
+    labels = tuple(cls.harmonic_label(k) for k in range(1, n_harmonics + 1))
+    rows: dict[str, tuple[float, ...]] = {}
+    for name, source in sources.items():
+        if isinstance(source, Diagnosis):
+            rows[name] = fault_harmonics(source, cls.fault, n_harmonics)
+        else:
+            values = tuple(float(v) for v in source)
+            if len(values) != n_harmonics:
+                raise ValueError(f"row {name!r}: {len(values)} values for {n_harmonics} columns")
+            rows[name] = values
+    f0 = _fundamental(cls, bearing, rpm)
+    rows["theoretical"] = tuple(k * f0 for k in range(1, n_harmonics + 1))
+    return HarmonicTable(fault=cls.fault, rpm=rpm, labels=labels, rows=rows)
 
 
 def markdown_table(rows: Sequence[HarmonicRow], *, digits: int = 1) -> str:

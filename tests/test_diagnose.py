@@ -22,8 +22,8 @@ from bearing_jax.diagnose import (
     diagnose,
     diagnose_recording,
     fault_harmonics,
-    harmonic_table,
 )
+from bearing_jax.reproduction import harmonic_table
 
 FS = 12_000.0
 RPM = 1750.0

@@ -8,6 +8,7 @@ from bearing_jax.reproduction import (
     PAPER_RPMS,
     PAPER_TABLES,
     harmonic_rows,
+    harmonic_table,
     markdown_table,
     paper_values,
 )
@@ -98,3 +99,21 @@ def test_markdown_table_prints_the_paper_values():
     assert len(lines) == 5 and lines[1].count("---") == 10
     assert "| 104.3 | 104.2 | 105.0 |" in lines[2]  # paper theory, simulated, experimental
     assert "| 312.9 | 312.6 | 315.1 |" in lines[4]
+
+
+def test_harmonic_table_puts_sources_beside_the_theory():
+    rpm = 1750.0
+    paper = PAPER_TABLES[("outer", rpm)]
+    table = harmonic_table("outer", rpm, {"experimental": paper["experimental"]})
+    assert table.labels == ("BPFO", "2BPFO", "3BPFO")
+    np.testing.assert_allclose(
+        table.rows["theoretical"], paper["theoretical"], atol=0.1
+    )  # k x its rounded fundamental
+    assert max(abs(d) for d in table.deviation_percent("experimental")) < 1.0
+    assert "| experimental |" in table.to_markdown()
+    ball = harmonic_table("ball", rpm, {}, bearing="6205")
+    f0 = 2.0 * float(bj.fault_frequencies(bj.bearing("6205"), rpm).bsf)
+    assert ball.labels == ("2BSF", "4BSF", "6BSF")
+    np.testing.assert_allclose(ball.rows["theoretical"], f0 * np.arange(1, 4))
+    with pytest.raises(ValueError, match="2 values for 3 columns"):
+        harmonic_table("inner", rpm, {"short": (1.0, 2.0)})
