@@ -44,6 +44,7 @@ __all__ = [
     "fast_kurtogram",
     "harmonics",
     "kurtosis",
+    "lines_at",
     "line_amplitude",
     "prominence_db",
     "rms",
@@ -628,35 +629,15 @@ def prominence_db(
     return (20.0 / jnp.log(10.0)) * (_safe_log(amp) - _safe_log(background))
 
 
-def _lines(
-    freqs, spectrum, order, nominal, search_hz, window, max_bins, context_bins, exclude_bins
-) -> Lines:
-    def one(f):
-        f_ref, amp = line_amplitude(freqs, spectrum, f, search_hz, window=window, max_bins=max_bins)
-        prom = prominence_db(
-            freqs,
-            spectrum,
-            f,
-            search_hz,
-            window=window,
-            max_bins=max_bins,
-            context_bins=context_bins,
-            exclude_bins=exclude_bins,
-        )
-        return f_ref, amp, prom
-
-    f_ref, amp, prom = jax.vmap(one)(nominal)
-    return Lines(order=order, nominal_hz=nominal, freqs_hz=f_ref, amplitude=amp, prominence_db=prom)
-
-
 @functools.partial(
-    jax.jit, static_argnames=("n", "window", "max_bins", "context_bins", "exclude_bins")
+    jax.jit, static_argnames=("orders", "window", "max_bins", "context_bins", "exclude_bins")
 )
-def harmonics(
+def lines_at(
     freqs: ArrayLike,
     spectrum: ArrayLike,
-    f0_hz: ArrayLike,
-    n: int = 3,
+    base_hz: ArrayLike,
+    spacing_hz: ArrayLike,
+    orders: tuple[int, ...],
     search_hz: ArrayLike | None = None,
     *,
     window: str | None = None,
@@ -664,27 +645,38 @@ def harmonics(
     context_bins: int = 50,
     exclude_bins: int = 3,
 ) -> Lines:
-    """The lines at `k * f0_hz`, `k = 1..n` (`n` static), read as `line_amplitude` and
-    `prominence_db` (same keyword arguments). Returns `Lines` with `order = 1..n`."""
+    """The lines at `base_hz + k * spacing_hz` for `k` in `orders` (static), each read as
+    `line_amplitude` and `prominence_db` (same keyword arguments). Returns `Lines` with
+    `order = orders`."""
     freqs = jnp.asarray(freqs)
-    order = jnp.arange(1, n + 1)
-    nominal = order * jnp.asarray(f0_hz, dtype=freqs.dtype)
-    return _lines(
-        freqs,
-        jnp.asarray(spectrum),
-        order,
-        nominal,
-        search_hz,
-        window,
-        max_bins,
-        context_bins,
-        exclude_bins,
-    )
+    spectrum = jnp.asarray(spectrum)
+    order = jnp.asarray(orders)
+    nominal = jnp.asarray(base_hz, freqs.dtype) + order * jnp.asarray(spacing_hz, freqs.dtype)
+    line = dict(window=window, max_bins=max_bins)
+
+    def one(f):
+        f_ref, amp = line_amplitude(freqs, spectrum, f, search_hz, **line)
+        context = dict(context_bins=context_bins, exclude_bins=exclude_bins)
+        prom = prominence_db(freqs, spectrum, f, search_hz, **line, **context)
+        return f_ref, amp, prom
+
+    f_ref, amp, prom = jax.vmap(one)(nominal)
+    return Lines(order=order, nominal_hz=nominal, freqs_hz=f_ref, amplitude=amp, prominence_db=prom)
 
 
-@functools.partial(
-    jax.jit, static_argnames=("orders", "window", "max_bins", "context_bins", "exclude_bins")
-)
+def harmonics(
+    freqs: ArrayLike,
+    spectrum: ArrayLike,
+    f0_hz: ArrayLike,
+    n: int = 3,
+    search_hz: ArrayLike | None = None,
+    **options,
+) -> Lines:
+    """The lines at `k * f0_hz`, `k = 1..n` (`n` static): `lines_at` (same keyword
+    arguments). Returns `Lines` with `order = 1..n`."""
+    return lines_at(freqs, spectrum, 0.0, f0_hz, tuple(range(1, n + 1)), search_hz, **options)
+
+
 def sidebands(
     freqs: ArrayLike,
     spectrum: ArrayLike,
@@ -692,26 +684,11 @@ def sidebands(
     fr_hz: ArrayLike,
     orders: tuple[int, ...] = (1,),
     search_hz: ArrayLike | None = None,
-    *,
-    window: str | None = None,
-    max_bins: int = 8,
-    context_bins: int = 50,
-    exclude_bins: int = 3,
+    **options,
 ) -> Lines:
     """The sidebands at `f_hz -+ k * fr_hz` for `k` in `orders` (static), e.g. the shaft-rate
-    modulation `fr_hz` of an inner-race line `f_hz`. Returns `Lines` ordered lower sidebands
-    first (`order = -k`, in the order given), then upper (`order = +k`)."""
-    freqs = jnp.asarray(freqs)
-    order = jnp.asarray([-k for k in orders] + [k for k in orders])
-    nominal = jnp.asarray(f_hz, dtype=freqs.dtype) + order * jnp.asarray(fr_hz, freqs.dtype)
-    return _lines(
-        freqs,
-        jnp.asarray(spectrum),
-        order,
-        nominal,
-        search_hz,
-        window,
-        max_bins,
-        context_bins,
-        exclude_bins,
-    )
+    modulation `fr_hz` of an inner-race line `f_hz`: `lines_at` (same keyword arguments).
+    Returns `Lines` ordered lower sidebands first (`order = -k`, in the order given), then
+    upper (`order = +k`)."""
+    both = tuple(-k for k in orders) + tuple(orders)
+    return lines_at(freqs, spectrum, f_hz, fr_hz, both, search_hz, **options)
