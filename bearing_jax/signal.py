@@ -194,7 +194,16 @@ def _maybe_bandpass(x: Array, fs: ArrayLike, band, edge_hz) -> Array:
     return bandpass(x, fs, f_lo, f_hi, edge_hz=edge_hz)
 
 
-@functools.partial(jax.jit, static_argnames=("window",))
+@functools.partial(jax.jit, static_argnames=("window", "squared"))
+def _envelope_spectrum(x, fs, band, window, edge_hz, squared: bool) -> tuple[Array, Array]:
+    y = _maybe_bandpass(jnp.asarray(x), fs, band, edge_hz)
+    z = analytic_signal(y)
+    # The squared envelope is |z|**2 directly: no sqrt, so no gradient singularity.
+    env = _abs2(z) if squared else _cabs(z)
+    env = env - jnp.mean(env, axis=-1, keepdims=True)
+    return _amplitude_spectrum(env, fs, window)
+
+
 def squared_envelope_spectrum(
     x: ArrayLike,
     fs: ArrayLike,
@@ -221,31 +230,17 @@ def squared_envelope_spectrum(
     signal `(1 + m cos(2 pi f_m t)) cos(2 pi f_c t)` the squared envelope is
     `1 + m**2/2 + 2 m cos(2 pi f_m t) + (m**2/2) cos(4 pi f_m t)`, so the line at `f_m` reads `2 m`.
     """
-    y = _maybe_bandpass(jnp.asarray(x), fs, band, edge_hz)
-    se = _abs2(analytic_signal(y))  # |z|**2 directly: no sqrt, so no gradient singularity
-    se = se - jnp.mean(se, axis=-1, keepdims=True)
-    return _amplitude_spectrum(se, fs, window)
+    return _envelope_spectrum(x, fs, band, window, edge_hz, True)
 
 
-@functools.partial(jax.jit, static_argnames=("window",))
-def envelope_spectrum(
-    x: ArrayLike,
-    fs: ArrayLike,
-    band: tuple[ArrayLike, ArrayLike] | None = None,
-    *,
-    window: str | None = None,
-    edge_hz: ArrayLike | None = None,
-) -> tuple[Array, Array]:
+def envelope_spectrum(x, fs, band=None, *, window=None, edge_hz=None) -> tuple[Array, Array]:
     """One-sided amplitude spectrum of the envelope `|analytic_signal|`, mean removed.
 
     Same arguments and normalisation as `squared_envelope_spectrum`, but of the envelope itself
     (units of `x`): the AM signal `(1 + m cos(2 pi f_m t)) cos(2 pi f_c t)`, `m <= 1`, reads `m` at
     `f_m`.
     """
-    y = _maybe_bandpass(jnp.asarray(x), fs, band, edge_hz)
-    env = envelope(y)
-    env = env - jnp.mean(env, axis=-1, keepdims=True)
-    return _amplitude_spectrum(env, fs, window)
+    return _envelope_spectrum(x, fs, band, window, edge_hz, False)
 
 
 # ---------------------------------------------------------------------------------------------
