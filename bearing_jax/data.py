@@ -16,6 +16,7 @@ or rpm) raises `RecordingError` naming the file and the problem.
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import os
 import re
@@ -179,55 +180,16 @@ class CatalogEntry:
     bearing: str
 
 
-# (fault, diameter (in), outer-race location, records at 0, 1, 2, 3 hp; None where the
-# Data Center has no record for that load)
-_DRIVE_END_12K = [
-    ("inner", 0.007, None, (105, 106, 107, 108)),
-    ("ball", 0.007, None, (118, 119, 120, 121)),
-    ("outer", 0.007, "6", (130, 131, 132, 133)),
-    ("outer", 0.007, "3", (144, 145, 146, 147)),
-    ("outer", 0.007, "12", (156, 158, 159, 160)),
-    ("inner", 0.014, None, (169, 170, 171, 172)),
-    ("ball", 0.014, None, (185, 186, 187, 188)),
-    ("outer", 0.014, "6", (197, 198, 199, 200)),
-    ("inner", 0.021, None, (209, 210, 211, 212)),
-    ("ball", 0.021, None, (222, 223, 224, 225)),
-    ("outer", 0.021, "6", (234, 235, 236, 237)),
-    ("outer", 0.021, "3", (246, 247, 248, 249)),
-    ("outer", 0.021, "12", (258, 259, 260, 261)),
-    ("inner", 0.028, None, (3001, 3002, 3003, 3004)),
-    ("ball", 0.028, None, (3005, 3006, 3007, 3008)),
-]
-_DRIVE_END_48K = [
-    ("inner", 0.007, None, (109, 110, 111, 112)),
-    ("ball", 0.007, None, (122, 123, 124, 125)),
-    ("outer", 0.007, "6", (135, 136, 137, 138)),
-    ("outer", 0.007, "3", (148, 149, 150, 151)),
-    ("outer", 0.007, "12", (161, 162, 163, 164)),
-    ("inner", 0.014, None, (174, 175, 176, 177)),
-    ("ball", 0.014, None, (189, 190, 191, 192)),
-    ("outer", 0.014, "6", (201, 202, 203, 204)),
-    ("inner", 0.021, None, (213, 214, 215, 217)),
-    ("ball", 0.021, None, (226, 227, 228, 229)),
-    ("outer", 0.021, "6", (238, 239, 240, 241)),
-    ("outer", 0.021, "3", (250, 251, 252, 253)),
-    ("outer", 0.021, "12", (262, 263, 264, 265)),
-]
-_FAN_END_12K = [
-    ("inner", 0.007, None, (278, 279, 280, 281)),
-    ("ball", 0.007, None, (282, 283, 284, 285)),
-    ("outer", 0.007, "6", (294, 295, 296, 297)),
-    ("outer", 0.007, "3", (298, 299, 300, 301)),
-    ("outer", 0.007, "12", (302, 305, 306, 307)),
-    ("inner", 0.014, None, (274, 275, 276, 277)),
-    ("ball", 0.014, None, (286, 287, 288, 289)),
-    ("outer", 0.014, "6", (313, None, None, None)),
-    ("outer", 0.014, "3", (310, 309, 311, 312)),
-    ("inner", 0.021, None, (270, 271, 272, 273)),
-    ("ball", 0.021, None, (290, 291, 292, 293)),
-    ("outer", 0.021, "6", (315, None, None, None)),
-    ("outer", 0.021, "3", (None, 316, 317, 318)),
-]
+# The fault records, one row per (set, fault, diameter, outer-race location): the records at 0,
+# 1, 2 and 3 hp, empty where the Data Center has no record for that load.
+_CATALOG_FILE = Path(__file__).with_name("cwru_catalog.csv")
+_SETS = {  # set -> (sample rate Hz, the faulty bearing's end)
+    "drive_12k": (12000.0, "drive"),
+    "drive_48k": (48000.0, "drive"),
+    "fan_12k": (12000.0, "fan"),
+}
+_LOADS = ("load_0hp", "load_1hp", "load_2hp", "load_3hp")
+_NTN_DIAMETER_IN = 0.028  # the drive-end faults of this size sit in an NTN bearing
 
 
 def _build_catalog() -> dict[int, CatalogEntry]:
@@ -242,19 +204,18 @@ def _build_catalog() -> dict[int, CatalogEntry]:
 
     for load, record in enumerate((97, 98, 99, 100)):
         add(record, "none", None, load, 48000.0, None, None, "6205")
-    for groups, fs, end in (
-        (_DRIVE_END_12K, 12000.0, "drive"),
-        (_DRIVE_END_48K, 48000.0, "drive"),
-        (_FAN_END_12K, 12000.0, "fan"),
-    ):
-        for fault, diameter, location, records in groups:
+    with open(_CATALOG_FILE, newline="") as f:
+        for row in csv.DictReader(f):
+            fs, end = _SETS[row["set"]]
+            diameter = float(row["diameter_in"])
             if end == "fan":
                 bearing = "6203"
             else:
-                bearing = "NTN" if diameter == 0.028 else "6205"
-            for load, record in enumerate(records):
-                if record is not None:
-                    add(record, fault, diameter, load, fs, location, end, bearing)
+                bearing = "NTN" if diameter == _NTN_DIAMETER_IN else "6205"
+            location = row["location"] or None
+            for load, key in enumerate(_LOADS):
+                if row[key]:
+                    add(int(row[key]), row["fault"], diameter, load, fs, location, end, bearing)
     return dict(sorted(catalog.items()))
 
 

@@ -39,29 +39,19 @@ from .signal import (
 PAPER_RPMS = (1750.0, 1772.0)
 """Shaft speeds (rev/min) of the paper's Tables 2 and 3."""
 
-# Tables 2 and 3 of the seed paper, as printed (Hz), first three harmonics. The paper's
-# theoretical harmonics are k times the rounded fundamental (e.g. 3 x 105.6 = 316.8 Hz).
+PAPER_ROWS = ("simulated", "experimental", "theoretical")
+"""The rows of the paper's Tables 2 and 3."""
+
+# Tables 2 and 3 of the seed paper, as printed (Hz), first three harmonics, rows `PAPER_ROWS`.
+# The paper's theoretical harmonics are k times the rounded fundamental (3 x 105.6 = 316.8 Hz).
+_PRINTED = {
+    ("outer", 1750.0): ((104.2, 208.4, 312.6), (105.0, 210.1, 315.1), (104.3, 208.6, 312.9)),
+    ("outer", 1772.0): ((105.5, 210.9, 316.4), (105.9, 211.8, 317.7), (105.6, 211.2, 316.8)),
+    ("inner", 1750.0): ((158.2, 316.4, 474.6), (157.5, 315.0, 472.5), (158.2, 316.4, 474.6)),
+    ("inner", 1772.0): ((160.6, 321.2, 481.8), (161.5, 323.0, 484.5), (160.2, 320.4, 480.6)),
+}
 PAPER_TABLES: dict[tuple[str, float], dict[str, tuple[float, float, float]]] = {
-    ("outer", 1750.0): {
-        "simulated": (104.2, 208.4, 312.6),
-        "experimental": (105.0, 210.1, 315.1),
-        "theoretical": (104.3, 208.6, 312.9),
-    },
-    ("outer", 1772.0): {
-        "simulated": (105.5, 210.9, 316.4),
-        "experimental": (105.9, 211.8, 317.7),
-        "theoretical": (105.6, 211.2, 316.8),
-    },
-    ("inner", 1750.0): {
-        "simulated": (158.2, 316.4, 474.6),
-        "experimental": (157.5, 315.0, 472.5),
-        "theoretical": (158.2, 316.4, 474.6),
-    },
-    ("inner", 1772.0): {
-        "simulated": (160.6, 321.2, 481.8),
-        "experimental": (161.5, 323.0, 484.5),
-        "theoretical": (160.2, 320.4, 480.6),
-    },
+    key: dict(zip(PAPER_ROWS, rows, strict=True)) for key, rows in _PRINTED.items()
 }
 """`PAPER_TABLES[(fault, rpm)][row]`: the paper's harmonics (Hz) for fault "outer" (Table 2) or
 "inner" (Table 3), rpm 1750.0 or 1772.0, row "simulated", "experimental" or "theoretical"."""

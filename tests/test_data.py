@@ -26,23 +26,27 @@ from bearing_jax.data import (
 CWRU_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cwru"
 DATA_MODULE = Path(__file__).resolve().parents[1] / "bearing_jax" / "data.py"
 
-# From ../shared/data/cwru/README.md: record, fault, diameter (in), load (hp), rpm in file,
-# fs (Hz), samples, channels present.
-README_TABLE = [
-    (97, "none", None, 0, 1796.0, 48000, 243938, "DE FE"),
-    (105, "inner", 0.007, 0, 1797.0, 12000, 121265, "DE FE BA"),
-    (106, "inner", 0.007, 1, 1772.0, 12000, 121991, "DE FE BA"),
-    (107, "inner", 0.007, 2, 1748.0, 12000, 122136, "DE FE BA"),
-    (108, "inner", 0.007, 3, 1721.0, 12000, 122917, "DE FE BA"),
-    (109, "inner", 0.007, 0, 1796.0, 48000, 243938, "DE FE"),
-    (130, "outer", 0.007, 0, 1796.0, 12000, 121991, "DE FE BA"),
-    (131, "outer", 0.007, 1, 1773.0, 12000, 122426, "DE FE BA"),
-    (132, "outer", 0.007, 2, 1750.0, 12000, 121410, "DE FE BA"),
-    (133, "outer", 0.007, 3, 1725.0, 12000, 122571, "DE FE BA"),
-    (135, "outer", 0.007, 0, 1796.0, 48000, 243538, "DE FE"),
-    (209, "inner", 0.021, 0, 1797.0, 12000, 122136, "DE FE BA"),
-    (234, "outer", 0.021, 0, 1796.0, 12000, 122426, "DE FE BA"),
-]
+
+def _readme_table() -> list[tuple]:
+    """The records table of the CWRU folder's README.md: record, fault, diameter (in), load
+    (hp), rpm in file, fs (Hz), samples, channels present ("DE FE BA"); [] without it."""
+    readme = CWRU_DIR / "README.md"
+    if not readme.is_file():
+        return []
+    rows = []
+    for line in readme.read_text().splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 8 or not cells[0].isdigit():
+            continue
+        record, fault, diameter, load, rpm, fs, samples, variables = cells
+        channels = " ".join(c for c in ("DE", "FE", "BA") if f"_{c}_time" in variables)
+        diameter_in = None if diameter == "-" else float(diameter)
+        row = (int(record), fault.split()[0], diameter_in, int(load), float(rpm), int(fs))
+        rows.append((*row, int(samples), channels))
+    return rows
+
+
+README_TABLE = _readme_table()
 
 needs_cwru = pytest.mark.skipif(
     not CWRU_DIR.is_dir(),
@@ -521,6 +525,7 @@ def test_data_module_stands_alone():
     assert imported <= {
         "__future__",
         "collections",
+        "csv",
         "dataclasses",
         "numpy",
         "os",
