@@ -65,9 +65,14 @@ def test_frequencies_table(capsys):
     assert "BPFO" in out and "3.5848 x fr" in out and "5.4152 x fr" in out
 
 
-def test_subcommands_follow_the_module_protocol():
+def test_every_subcommand_is_listed_and_has_help(capsys):
+    code, listing, _ = run_cli(capsys, "--help")
+    assert code == 0
     for module in SUBCOMMANDS:
-        assert callable(module.add_parser) and callable(module.run)
+        name = module.__name__.rsplit(".", 1)[-1]
+        assert name in listing
+        code, out, _ = run_cli(capsys, name, "--help")
+        assert code == 0 and f"usage: bearing-jax {name}" in out
 
 
 # ---------------------------------------------------------------------------------------------

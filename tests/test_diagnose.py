@@ -19,6 +19,7 @@ from bearing_jax.data import Recording, load_recording
 from bearing_jax.diagnose import (
     DEFAULT_THRESHOLD_DB,
     Diagnosis,
+    Line,
     diagnose,
     diagnose_recording,
     fault_harmonics,
@@ -375,7 +376,30 @@ def test_plot_diagnosis(simulated, tmp_path):
         plot_diagnosis(x, FS, "outer")
 
 
-def test_diagnosis_is_a_module():
-    import equinox as eqx
-
-    assert issubclass(Diagnosis, eqx.Module)
+def test_diagnosis_reads_as_lines_words_and_json():
+    lines = (Line("BPFI", 158.1, 30.0), Line("BPFI-fr", 128.9, 12.0), Line("fr", 29.2, 8.0))
+    d = Diagnosis(
+        fault="inner",
+        confidence=0.9,
+        rpm=1751.234,
+        fs=FS,
+        band_hz=(3000.0, 4500.0),
+        lines=lines,
+        evidence_db={"outer": 5.0, "inner": 30.0, "ball": 4.0},
+        family_rpm={"outer": 1750.0, "inner": 1751.234, "ball": 1750.0},
+        method="raw",
+        threshold_db=DEFAULT_THRESHOLD_DB,
+        rpm_given=RPM,
+        bearing="6205",
+        min_band_hz=1000.0,
+    )
+    assert d.line("BPFI-fr").hz == 128.9
+    with pytest.raises(KeyError, match="no line '2BPFI'; read: BPFI, BPFI-fr, fr"):
+        d.line("2BPFI")
+    assert d.finding == "inner-race fault" and d.view == "raw signal"
+    out = json.loads(json.dumps(d.as_dict()))
+    assert out["rpm"] == 1751.23 and out["lines"][1] == {
+        "name": "BPFI-fr",
+        "hz": 128.9,
+        "prominence_db": 12.0,
+    }
