@@ -14,6 +14,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 import threading
 import time
@@ -79,24 +80,61 @@ def _describe(exc: BaseException) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
+# Parsers
+# ---------------------------------------------------------------------------------------------
+
+_SUMMARY = re.compile(rf"^`{PROG} ([a-z-]+)`: (.+?)\.?$")
+
+
+def add_subcommand(
+    subparsers, doc: str, run: Callable, *, epilog: str | None = None
+) -> argparse.ArgumentParser:
+    """The parser of a subcommand documented by its module's docstring `doc`, `func=run` set.
+
+    The docstring's first line, "`bearing-jax NAME`: summary.", gives the name and the one-line
+    help; the whole docstring, first line first, is the command's --help description.
+    """
+    lines = doc.strip().splitlines()
+    match = _SUMMARY.match(lines[0])
+    if match is None:
+        raise ValueError(
+            f"subcommand docstring must start with `{PROG} NAME`: ..., got {lines[0]!r}"
+        )
+    name, summary = match.groups()
+    description = "\n".join([summary[0].upper() + summary[1:] + ".", *lines[1:]])
+    p = subparsers.add_parser(
+        name,
+        help=summary,
+        description=description,
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.set_defaults(func=run)
+    return p
+
+
+# ---------------------------------------------------------------------------------------------
 # Argument checks (the messages name the option as the user typed it)
 # ---------------------------------------------------------------------------------------------
 
 
-def check_positive(option: str, value: float) -> float:
-    if not (math.isfinite(value) and value > 0):
+def check_positive(option: str, value: float | None) -> float | None:
+    """`value` if finite and positive (None, an option not given, passes), else UsageError."""
+    if value is not None and not (math.isfinite(value) and value > 0):
         raise UsageError(f"{option} must be a positive number, got {value:g}")
     return value
 
 
-def check_nonnegative(option: str, value: float) -> float:
-    if not (math.isfinite(value) and value >= 0):
+def check_nonnegative(option: str, value: float | None) -> float | None:
+    """`value` if finite and zero or positive (None passes), else UsageError."""
+    if value is not None and not (math.isfinite(value) and value >= 0):
         raise UsageError(f"{option} must be zero or positive, got {value:g}")
     return value
 
 
-def check_finite(option: str, value: float) -> float:
-    if not math.isfinite(value):
+def check_finite(option: str, value: float | None) -> float | None:
+    """`value` if finite (None passes), else UsageError."""
+    if value is not None and not math.isfinite(value):
         raise UsageError(f"{option} must be a finite number, got {value:g}")
     return value
 
@@ -165,10 +203,8 @@ def open_recording(args: argparse.Namespace, *, quiet: bool):
     """The recording of `add_recording_arguments`' options: `(recording, rpm, bearing,
     unknown)`, with `rpm` the --rpm or the file's (UsageError where neither gives one),
     `bearing` and `unknown` as `catalog_bearing` gives them."""
-    if args.rpm is not None:
-        check_positive("--rpm", args.rpm)
-    if args.fs is not None:
-        check_positive("--fs", args.fs)
+    check_positive("--rpm", args.rpm)
+    check_positive("--fs", args.fs)
     recording = load_fault_channel(args.file, args.channel, args.fs, args.rpm, quiet=quiet)
     rpm = args.rpm if args.rpm is not None else recording.rpm
     if rpm is None:

@@ -1,8 +1,9 @@
-"""`bearing-jax demo`: an outer-race and an inner-race fault, simulated, saved and plotted.
+"""`bearing-jax demo`: simulate and plot an outer- and an inner-race fault.
 
-Writes `outer_race.npz`, `outer_race.png`, `inner_race.npz` and `inner_race.png` (0.356 mm x
-3 um defects in the 6205 bearing) into the output folder, and reports for each the strongest
-envelope line found against the expected fault frequency.
+Simulates an outer-race and an inner-race fault (0.356 mm x 3 um defects in the 6205 bearing),
+writes `outer_race.npz`, `outer_race.png`, `inner_race.npz` and `inner_race.png` (waveform and
+envelope spectrum) into the output folder, and reports for each the strongest envelope line
+found against the expected fault frequency.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import argparse
 from pathlib import Path
 
 from ..records import save_record
-from ._common import check_positive, note, print_json
+from ._common import add_subcommand, check_positive, note, print_json
 from .simulate import DEFAULT_DEPTH_UM, DEFAULT_WIDTH_MM, check_run_options, simulate_args
 
 CASES = (("outer", "outer_race"), ("inner", "inner_race"))
@@ -20,15 +21,7 @@ STEP_DEG = 0.01
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "demo",
-        help="simulate and plot an outer- and an inner-race fault",
-        description=(
-            f"Simulate an outer-race and an inner-race fault ({DEFAULT_WIDTH_MM} mm x "
-            f"{DEFAULT_DEPTH_UM:g} um, {BEARING} bearing), save them as .npz, plot their "
-            "waveforms and envelope spectra, and check the fault lines."
-        ),
-    )
+    p = add_subcommand(subparsers, __doc__, run)
     p.add_argument(
         "--out",
         default="bearing-jax-demo",
@@ -48,7 +41,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     # What `simulate_args` reads and the demo fixes.
     p.set_defaults(
-        func=run,
         width_mm=DEFAULT_WIDTH_MM,
         depth_um=DEFAULT_DEPTH_UM,
         bearing=BEARING,

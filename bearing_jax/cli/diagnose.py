@@ -1,8 +1,9 @@
-"""`bearing-jax diagnose`: which bearing fault a recording shows (envelope analysis).
+"""`bearing-jax diagnose`: diagnose a bearing fault from a recording (envelope analysis).
 
-Reads any file `bearing_jax.data.load_recording` reads (a CWRU `.mat`, whose sample rate comes
-from the record-number catalog; `.npz`; `.wav`; `.csv` / `.txt` with `--fs`), runs
-`bearing_jax.diagnose.diagnose` and prints a table, or with `--json` exactly one JSON object
+Says which bearing fault (none, outer, inner, ball) one vibration channel shows: fast-kurtogram
+band, squared envelope spectrum of the raw and the cepstrally pre-whitened signal, and the
+strength of each fault family's lines over a search of the shaft speed
+(`bearing_jax.diagnose.diagnose`). Prints a table, or with `--json` exactly one JSON object
 `{fault, confidence, rpm, fs, band_hz, lines: [{name, hz, prominence_db}]}` on stdout.
 Messages go to stderr; a bad file or value exits 2 with `bearing-jax: error: ...`.
 """
@@ -14,6 +15,7 @@ import argparse
 from ..diagnose import METHODS
 from ._common import (
     add_recording_arguments,
+    add_subcommand,
     check_output_file,
     note,
     open_recording,
@@ -21,23 +23,14 @@ from ._common import (
     run_guarded,
 )
 
+EPILOG = (
+    "Files: CWRU .mat (fs from the record number), .npz (signal, fs, rpm), .wav, .csv/.txt (one "
+    "column; needs --fs). Exit codes: 0 diagnosed (whatever the fault), 2 bad file or option."
+)
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "diagnose",
-        help="diagnose a bearing fault from a recording (envelope analysis)",
-        description=(
-            "Diagnose a bearing fault (none, outer, inner, ball) from one vibration channel: "
-            "fast-kurtogram band, squared envelope spectrum of the raw and the cepstrally "
-            "pre-whitened signal, and the strength of each fault family's lines over a search "
-            "of the shaft speed."
-        ),
-        epilog=(
-            "Files: CWRU .mat (fs from the record number), .npz (signal, fs, rpm), .wav, "
-            ".csv/.txt (one column; needs --fs). Exit codes: 0 diagnosed (whatever the "
-            "fault), 2 bad file or option."
-        ),
-    )
+    p = add_subcommand(subparsers, __doc__, run, epilog=EPILOG)
     add_recording_arguments(p)
     p.add_argument(
         "--rpm-tolerance",
@@ -46,15 +39,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="X",
         help="relative speed uncertainty searched (default 0.01)",
     )
-    p.add_argument(
-        "--method",
-        choices=METHODS,
-        default="auto",
-        help="views analysed (default auto: both)",
-    )
+    p.add_argument("--method", choices=METHODS, default="auto", help="which views (default: both)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", metavar="PNG", help="also save the diagnosis figure")
-    p.set_defaults(func=run)
     return p
 
 

@@ -1,11 +1,14 @@
-"""`bearing-jax frequencies`: the kinematic fault frequencies of a bearing at one speed."""
+"""`bearing-jax frequencies`: fault frequencies (Hz) of a bearing at a shaft speed.
+
+The kinematic fault frequencies fr, FTF, BPFO, BPFI and BSF (Hz), no slip.
+"""
 
 from __future__ import annotations
 
 import argparse
 
 from ..geometry import BEARINGS, bearing, fault_frequencies
-from ._common import check_positive, print_json
+from ._common import add_subcommand, check_positive, print_json
 
 _NAMES = {
     "fr": "shaft rotation",
@@ -17,15 +20,10 @@ _NAMES = {
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "frequencies",
-        help="fault frequencies (Hz) of a bearing at a shaft speed",
-        description="Kinematic fault frequencies fr, FTF, BPFO, BPFI and BSF (Hz), no slip.",
-    )
+    p = add_subcommand(subparsers, __doc__, run)
     p.add_argument("--bearing", choices=sorted(BEARINGS), default="6205", help="geometry preset")
     p.add_argument("--rpm", type=float, required=True, help="shaft speed (rev/min)")
     p.add_argument("--json", action="store_true", help="print one JSON object (keys fr..bsf, Hz)")
-    p.set_defaults(func=run)
     return p
 
 

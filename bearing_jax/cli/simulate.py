@@ -1,7 +1,7 @@
-"""`bearing-jax simulate`: one simulation to an .npz file (and optionally its figure).
+"""`bearing-jax simulate`: simulate a bearing's vibration and save it to .npz.
 
-The file is the record of `bearing_jax.records` (plain numpy arrays and scalars; it loads with
-`allow_pickle=False`).
+Simulates one bearing (and optionally saves its figure: waveform and envelope spectrum). The
+file is the record of `bearing_jax.records`: plain numpy arrays and scalars.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from ..simulate import DEFAULT_STEP_DEG
 from ._common import (
     ProgressBar,
     UsageError,
+    add_subcommand,
     check_finite,
     check_nonnegative,
     check_output_file,
@@ -26,17 +27,13 @@ from ._common import (
     print_json,
 )
 
+EPILOG = "The .npz loads with numpy.load(path, allow_pickle=False)."
 DEFAULT_WIDTH_MM = 0.356  # CWRU's 0.014" pit
 DEFAULT_DEPTH_UM = 3.0  # a little under the 4 um a 7.94 mm ball can sink into 0.356 mm
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "simulate",
-        help="simulate a bearing's vibration and save it to .npz",
-        description="Simulate a bearing's vibration and save it (and optionally its figure).",
-        epilog="The .npz loads with numpy.load(path, allow_pickle=False).",
-    )
+    p = add_subcommand(subparsers, __doc__, run, epilog=EPILOG)
     p.add_argument("--fault", choices=FAULTS, required=True, help="where the defect is")
     add_defect_options(p)
     p.add_argument("--rpm", type=float, required=True, help="shaft speed (rev/min)")
@@ -53,7 +50,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE.png", help="also save the figure (waveform, envelope)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
     return p
 
 
@@ -150,13 +146,11 @@ def simulate_args(
 
 def _noise(args: argparse.Namespace) -> SensorNoise:
     """The sensor noise of --noise-snr-db / --noise-rms and --seed, checked."""
-    if args.noise_snr_db is not None:
-        check_finite("--noise-snr-db", args.noise_snr_db)
-    if args.noise_rms is not None:
-        check_nonnegative("--noise-rms", args.noise_rms)
+    snr_db = check_finite("--noise-snr-db", args.noise_snr_db)
+    noise_rms = check_nonnegative("--noise-rms", args.noise_rms)
     if args.seed < 0:
         raise UsageError(f"--seed must be zero or positive, got {args.seed}")
-    return SensorNoise(args.noise_snr_db, args.noise_rms, args.seed)
+    return SensorNoise(snr_db, noise_rms, args.seed)
 
 
 def rms(x: np.ndarray) -> float:

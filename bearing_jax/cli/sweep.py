@@ -1,9 +1,11 @@
-"""`bearing-jax sweep`: a fault-severity sweep (width x depth x speed) to a resumable store.
+"""`bearing-jax sweep`: a fault-severity sweep over defect width x depth x speed, resumable.
 
-Writes into `--out DIR` the sweep store (`manifest.json`, `configs.npy`, one `chunk_XXXXX.npz`
-per finished chunk; see `bearing_jax.sweep`, reload with `bearing_jax.load_sweep(DIR)`) and
-`line_amplitude.png`, the fault line's envelope amplitude over width x depth, one panel per
-speed. Run the same command again after an interruption to finish the sweep.
+Simulates every combination of defect width, depth and shaft speed (batched, sharded over the JAX
+devices) and writes into `--out DIR` the features of each (fault line amplitude and harmonics,
+RMS, kurtosis, crest factor) as a sweep store (`manifest.json`, `configs.npy`, one
+`chunk_XXXXX.npz` per finished chunk; see `bearing_jax.sweep`, reload with
+`bearing_jax.load_sweep(DIR)`), and `line_amplitude.png`, the fault line's envelope amplitude
+over width x depth, one panel per speed.
 """
 
 from __future__ import annotations
@@ -14,24 +16,15 @@ import time
 from pathlib import Path
 
 from ..defects import DEFECT_FAULTS, defect_type
-from ._common import ProgressBar, UsageError, note, print_json
+from ._common import ProgressBar, UsageError, add_subcommand, note, print_json
 from .simulate import add_run_options, check_run_options
 
 PLOT_NAME = "line_amplitude.png"
+EPILOG = "Interrupted? Run the same command again: finished chunks are kept."
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    p = subparsers.add_parser(
-        "sweep",
-        help="fault-severity sweep over defect width x depth x speed, resumable",
-        description=(
-            "Simulate every combination of defect width, depth and shaft speed (vmapped, "
-            "sharded over the JAX devices), and write the features of each (fault line "
-            "amplitude and harmonics, RMS, kurtosis, crest factor) to a resumable store with "
-            "a heatmap of the fault line's amplitude."
-        ),
-        epilog="Interrupted? Run the same command again: finished chunks are kept.",
-    )
+    p = add_subcommand(subparsers, __doc__, run, epilog=EPILOG)
     p.add_argument("--fault", choices=DEFECT_FAULTS, required=True, help="where the defect is")
     p.add_argument(
         "--widths-mm", required=True, metavar="W,W,...", help="defect widths (mm), comma-separated"
@@ -60,7 +53,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="print {devices, shape, line_amplitude [width][depth][rpm], seconds} as JSON",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)
     return p
 
 
