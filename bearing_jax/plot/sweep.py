@@ -11,6 +11,10 @@ import os
 import numpy as np
 
 from ..defects import defect_type
+from ._common import agg_figure, save
+
+_ANNOTATE_MAX_CELLS = 80  # cells per panel up to which each value is written by default
+_LOG_SPAN = 10.0
 
 _LABELS = {
     "line_amplitude": ("{line} line amplitude", "m/s²"),
@@ -55,11 +59,6 @@ def plot_sweep(
     Returns:
         The `matplotlib.figure.Figure` (Agg canvas; no pyplot state is created).
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.colors import LogNorm, Normalize
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Rectangle
-
     if not result.grid or len(result.shape) != 3:
         raise ValueError("plot_sweep needs a grid sweep (width x depth x speed), not a list")
     if quantity not in _LABELS:
@@ -71,50 +70,20 @@ def plot_sweep(
         values = values[:, order - 1]
     grid = result.gridded(values)  # [width][depth][rpm]
     hatch = None if hatched is None else result.gridded(np.asarray(hatched, dtype=bool))
-    widths, depths, rpms = result.axes
     n_w, n_d, n_r = result.shape
-
-    finite = grid[np.isfinite(grid)]
-    lo = float(finite.min()) if finite.size else 0.0
-    hi = float(finite.max()) if finite.size else 1.0
-    if log is None:
-        log = quantity != "line_prominence_db" and lo > 0 and hi > 10 * lo
-    norm = LogNorm(lo, hi) if log and lo > 0 else Normalize(lo, hi if hi > lo else lo + 1.0)
+    norm = _colour_scale(grid, quantity, log)
     if annotate is None:
-        annotate = n_w * n_d <= 80
+        annotate = n_w * n_d <= _ANNOTATE_MAX_CELLS
 
-    fig = Figure(figsize=(0.6 + 3.6 * n_r, 3.6), layout="constrained")
-    FigureCanvasAgg(fig)
+    fig = agg_figure((0.6 + 3.6 * n_r, 3.6))
     axes = np.atleast_1d(fig.subplots(1, n_r, sharey=True, squeeze=False)[0])
-    image = None
+    widths, depths, rpms = result.axes
     for j, ax in enumerate(axes):
-        panel = grid[:, :, j]
-        image = ax.imshow(panel, origin="lower", aspect="auto", cmap="viridis", norm=norm)
-        ax.set_xticks(range(n_d), [f"{d * 1e6:.3g}" for d in depths])
-        ax.set_yticks(range(n_w), [f"{w * 1e3:.3g}" for w in widths])
-        ax.set_xlabel("Defect depth d_r (µm)")
-        if j == 0:
-            ax.set_ylabel("Defect width (mm)")
-        ax.set_title(f"{rpms[j]:g} rpm", fontsize=10)
+        image = _panel(ax, grid[:, :, j], widths, depths, norm, annotate)
         if hatch is not None:
-            for i, k in zip(*np.nonzero(hatch[:, :, j]), strict=True):
-                ax.add_patch(
-                    Rectangle((k - 0.5, i - 0.5), 1, 1, fill=False, hatch="///", ec="0.85", lw=0)
-                )
-        if annotate:
-            mid = np.sqrt(lo * hi) if log and lo > 0 else 0.5 * (lo + hi)
-            for i in range(n_w):
-                for k in range(n_d):
-                    v = panel[i, k]
-                    ax.text(
-                        k,
-                        i,
-                        "–" if not np.isfinite(v) else f"{v:.3g}",
-                        ha="center",
-                        va="center",
-                        fontsize=7,
-                        color="black" if np.isfinite(v) and v > mid else "white",
-                    )
+            _hatch(ax, hatch[:, :, j])
+        ax.set_title(f"{rpms[j]:g} rpm", fontsize=10)
+    axes[0].set_ylabel("Defect width (mm)")
     cls = defect_type(result.fault)
     name, unit = _LABELS[quantity]
     name = name.format(line=cls.harmonic_label(order))
@@ -125,6 +94,46 @@ def plot_sweep(
             f"{result.duration:g} s at {result.fs:g} Hz"
         )
     fig.suptitle(title, fontsize=11)
-    if path is not None:
-        fig.savefig(os.fspath(path), dpi=dpi)
-    return fig
+    return save(fig, path, dpi)
+
+
+def _colour_scale(grid: np.ndarray, quantity: str, log: bool | None):
+    """One colour scale over every panel: logarithmic (by default) for amplitudes spanning
+    over `_LOG_SPAN` times."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    finite = grid[np.isfinite(grid)]
+    lo = float(finite.min()) if finite.size else 0.0
+    hi = float(finite.max()) if finite.size else 1.0
+    if log is None:
+        log = quantity != "line_prominence_db" and lo > 0 and hi > _LOG_SPAN * lo
+    return LogNorm(lo, hi) if log and lo > 0 else Normalize(lo, hi if hi > lo else lo + 1.0)
+
+
+def _panel(ax, panel: np.ndarray, widths, depths, norm, annotate: bool):
+    """One speed's heatmap over width x depth, each cell's value written on it if asked."""
+    image = ax.imshow(panel, origin="lower", aspect="auto", cmap="viridis", norm=norm)
+    ax.set_xticks(range(len(depths)), [f"{d * 1e6:.3g}" for d in depths])
+    ax.set_yticks(range(len(widths)), [f"{w * 1e3:.3g}" for w in widths])
+    ax.set_xlabel("Defect depth d_r (µm)")
+    if annotate:
+        # Dark text on the bright half of the scale, light on the dark half.
+        mid = norm.inverse(0.5)
+        for (i, k), v in np.ndenumerate(panel):
+            ax.text(
+                k,
+                i,
+                "–" if not np.isfinite(v) else f"{v:.3g}",
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="black" if np.isfinite(v) and v > mid else "white",
+            )
+    return image
+
+
+def _hatch(ax, cells: np.ndarray) -> None:
+    from matplotlib.patches import Rectangle
+
+    for i, k in zip(*np.nonzero(cells), strict=True):
+        ax.add_patch(Rectangle((k - 0.5, i - 0.5), 1, 1, fill=False, hatch="///", ec="0.85", lw=0))
