@@ -296,13 +296,9 @@ def load_recording(
     return loader(path, channel, fs, rpm)
 
 
-def _load_mat(path: Path, channel, fs, rpm) -> Recording:
-    if not isinstance(channel, str) or channel.upper() not in _MAT_CHANNELS:
-        raise RecordingError(
-            f"{path}: channel must be one of {', '.join(_MAT_CHANNELS)} for a CWRU .mat, "
-            f"got {channel!r}"
-        )
-    channel = channel.upper()
+def _mat_variables(path: Path) -> tuple[list[str], dict[tuple[int, str], str], dict[int, str]]:
+    """A CWRU .mat file's variable names, its signal variables by (record, channel) and its
+    speed variables by record."""
     try:
         listing = scipy.io.whosmat(str(path))
     except NotImplementedError as err:
@@ -319,12 +315,16 @@ def _load_mat(path: Path, channel, fs, rpm) -> Recording:
             signals[(int(match[1]), match[2])] = name
         elif match := _RPM_VARIABLE.fullmatch(name):
             rpms[int(match[1])] = name
-    families = sorted({number for number, _ in signals})
-    if not families:
+    if not signals:
         raise RecordingError(
             f"{path}: holds no CWRU X<nnn>_<DE|FE|BA>_time variable (variables: {_listed(names)})"
         )
+    return names, signals, rpms
 
+
+def _mat_record(path: Path, families: list[int]) -> tuple[int, int]:
+    """The record number whose variables to read (of `families`, those the file holds), and
+    the record it is catalogued as."""
     named = cwru_record_number(path)
     if named in families:
         number = record = named
@@ -337,7 +337,18 @@ def _load_mat(path: Path, channel, fs, rpm) -> Recording:
             f"{path}: cannot tell which record to read: the file name {said} and the file holds "
             f"{', '.join(f'X{n:03d}' for n in families)}"
         )
+    return number, record
 
+
+def _load_mat(path: Path, channel, fs, rpm) -> Recording:
+    if not isinstance(channel, str) or channel.upper() not in _MAT_CHANNELS:
+        raise RecordingError(
+            f"{path}: channel must be one of {', '.join(_MAT_CHANNELS)} for a CWRU .mat, "
+            f"got {channel!r}"
+        )
+    channel = channel.upper()
+    names, signals, rpms = _mat_variables(path)
+    number, record = _mat_record(path, sorted({number for number, _ in signals}))
     variable = signals.get((number, channel))
     if variable is None:
         present = [ch for ch in _MAT_CHANNELS if (number, ch) in signals]
