@@ -371,8 +371,10 @@ def test_plot_diagnosis(simulated, tmp_path):
     d = diagnose(x, FS, RPM)
     fig = plot_diagnosis(x, FS, d, tmp_path / "outer.png", units="m/s²")
     assert (tmp_path / "outer.png").stat().st_size > 10_000
-    assert len(fig.axes) == 4  # waveform, kurtogram (+ its colour bar), envelope spectrum
-    with pytest.raises(ValueError):
+    assert len(fig.axes) == 4  # waveform, kurtogram, envelope spectrum, the kurtogram's colour bar
+    names = {t.get_text().split("\n")[0] for t in fig.axes[2].texts}
+    assert {"BPFO", "2BPFO", "3BPFO", "fr"} <= names  # the diagnosis' own line names
+    with pytest.raises(ValueError, match="diagnosis must be a Diagnosis"):
         plot_diagnosis(x, FS, "outer")
 
 

@@ -84,10 +84,11 @@ def plot_diagnosis(
 
     fig = agg_figure((11.0, 8.0))
     grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.0), height_ratios=(1.0, 1.15))
+    ax_t, ax_k, ax_e = (fig.add_subplot(grid[cell]) for cell in ((0, 0), (0, 1), (1, slice(None))))
     y = view_signal(x, diagnosis.method)
-    _waveform_panel(fig.add_subplot(grid[0, 0]), x, fs, diagnosis.rpm, revolutions, units)
-    _kurtogram_panel(fig, fig.add_subplot(grid[0, 1]), y, fs, diagnosis, n_levels)
-    _spectrum_panel(fig.add_subplot(grid[1, :]), y, fs, diagnosis)
+    _waveform_panel(ax_t, x, fs, diagnosis.rpm, revolutions, units)
+    _kurtogram_panel(fig, ax_k, y, fs, diagnosis, n_levels)
+    _spectrum_panel(ax_e, y, fs, diagnosis)
     if title is None:
         title = (
             f"Diagnosis: {diagnosis.finding} (confidence {diagnosis.confidence:.2f}); "
