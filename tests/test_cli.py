@@ -65,9 +65,14 @@ def test_frequencies_table(capsys):
     assert "BPFO" in out and "3.5848 x fr" in out and "5.4152 x fr" in out
 
 
-def test_subcommands_follow_the_module_protocol():
+def test_every_subcommand_is_listed_and_has_help(capsys):
+    code, listing, _ = run_cli(capsys, "--help")
+    assert code == 0
     for module in SUBCOMMANDS:
-        assert callable(module.add_parser) and callable(module.run)
+        name = module.__name__.rsplit(".", 1)[-1]
+        assert name in listing
+        code, out, _ = run_cli(capsys, name, "--help")
+        assert code == 0 and f"usage: bearing-jax {name}" in out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -243,7 +248,7 @@ def test_plot_simulation_builds_a_labelled_figure(tmp_path):
     assert "m/s²" in ax_t.get_ylabel() and "(s)" in ax_t.get_xlabel()
     assert "m/s²" in ax_e.get_ylabel() and "Hz" in ax_e.get_xlabel()
     texts = {t.get_text() for t in ax_e.texts}
-    assert {"BPFI", "2×BPFI", "fr", "2fr"} <= texts
+    assert {"BPFI", "2BPFI", "fr", "2fr"} <= texts
     assert (tmp_path / "f.png").stat().st_size > 20_000
     kinds = {line.kind for line in fault_lines("inner", {"fr": 29, "ftf": 11, "bpfo": 104,
                                                          "bpfi": 158, "bsf": 68})}  # fmt: skip

@@ -8,6 +8,7 @@ from bearing_jax.reproduction import (
     PAPER_RPMS,
     PAPER_TABLES,
     harmonic_rows,
+    harmonic_table,
     markdown_table,
     paper_values,
 )
@@ -68,12 +69,21 @@ def test_harmonic_rows_accept_defects_and_other_speeds():
     assert "| inner | 1500 | 4BPFI |" in table and "–" in table
 
 
+def test_harmonic_rows_of_a_ball_fault_read_2bsf_without_paper_values():
+    fs, rpm = 12_000.0, 1750.0
+    f0 = 2.0 * float(bj.fault_frequencies(bj.bearing("paper"), rpm).bsf)
+    rows = harmonic_rows(_impacts(f0, fs, 1.0), fs, rpm, bj.BallDefect(width=1e-4, depth=1e-6))
+    assert [r.label for r in rows] == ["2BSF", "4BSF", "6BSF"]
+    assert all(abs(r.deviation_hz) < 0.1 for r in rows)
+    assert all(r.paper_simulated_hz is None for r in rows)  # the paper tabulates races only
+
+
 def test_harmonic_rows_reject_bad_arguments():
     x = np.zeros(1000)
     with pytest.raises(ValueError, match="fault"):
-        harmonic_rows(x, 12_000.0, 1750.0, "ball")
+        harmonic_rows(x, 12_000.0, 1750.0, "none")
     with pytest.raises(ValueError, match="fault"):
-        harmonic_rows(x, 12_000.0, 1750.0, bj.BallDefect(width=1e-4, depth=1e-6))
+        harmonic_rows(x, 12_000.0, 1750.0, "cage")
     with pytest.raises(ValueError, match="spectrum"):
         harmonic_rows(x, 12_000.0, 1750.0, "outer", spectrum="cepstrum")
     with pytest.raises(ValueError, match="1-D"):
@@ -89,3 +99,21 @@ def test_markdown_table_prints_the_paper_values():
     assert len(lines) == 5 and lines[1].count("---") == 10
     assert "| 104.3 | 104.2 | 105.0 |" in lines[2]  # paper theory, simulated, experimental
     assert "| 312.9 | 312.6 | 315.1 |" in lines[4]
+
+
+def test_harmonic_table_puts_sources_beside_the_theory():
+    rpm = 1750.0
+    paper = PAPER_TABLES[("outer", rpm)]
+    table = harmonic_table("outer", rpm, {"experimental": paper["experimental"]})
+    assert table.labels == ("BPFO", "2BPFO", "3BPFO")
+    np.testing.assert_allclose(
+        table.rows["theoretical"], paper["theoretical"], atol=0.1
+    )  # k x its rounded fundamental
+    assert max(abs(d) for d in table.deviation_percent("experimental")) < 1.0
+    assert "| experimental |" in table.to_markdown()
+    ball = harmonic_table("ball", rpm, {}, bearing="6205")
+    f0 = 2.0 * float(bj.fault_frequencies(bj.bearing("6205"), rpm).bsf)
+    assert ball.labels == ("2BSF", "4BSF", "6BSF")
+    np.testing.assert_allclose(ball.rows["theoretical"], f0 * np.arange(1, 4))
+    with pytest.raises(ValueError, match="2 values for 3 columns"):
+        harmonic_table("inner", rpm, {"short": (1.0, 2.0)})
