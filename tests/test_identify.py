@@ -15,6 +15,7 @@ from bearing_jax.cli import main
 from bearing_jax.identify import (
     Bounds,
     FeatureSpec,
+    Identification,
     IdentifyOptions,
     LossWeights,
     expected_features,
@@ -23,21 +24,20 @@ from bearing_jax.identify import (
     linearised_estimate,
     residuals,
 )
-from bearing_jax.identify import fit as fit_module
+from bearing_jax.identify import problem as problem_module
 from bearing_jax.identify.features import (
-    fault_frequency,
     line_frequency_scale,
     recording_features,
     segment_starts,
 )
-from bearing_jax.identify.fit import _laplace_std
+from bearing_jax.identify.uncertainty import laplace_std
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
 
 FS, RPM = 12_000.0, 1750.0
 G = bj.bearing("6205")
 SPEC = FeatureSpec(fault="outer")
 TRUE_WIDTH, TRUE_DEPTH = 0.42e-3, 2.2e-6
-# The JSON of `bearing-jax identify`, exactly as issue 4 specifies it.
+# The JSON of `bearing-jax identify`: exactly these keys, which scripts read.
 IDENTIFY_KEYS = (
     "width_mm",
     "depth_um",
@@ -105,7 +105,7 @@ def test_recording_read_through_the_model_window_matches_at_the_truth(recording,
 
 def test_warnings_flag_a_misfit_a_loose_depth_and_an_estimate_on_the_edge():
     def result(depth_std, at_bound=(False, False), loss=1.0):
-        return fit_module.Identification(
+        return Identification(
             width=3e-4, depth=2e-6, width_std=1e-6, depth_std=depth_std, rpm=1750.0,
             loss=loss, history=np.ones(2), converged=True, iterations=3, seconds=1.0,
             gain=1.0, noise=0.0, recorded=None, simulated=None, at_bound=at_bound,
@@ -128,11 +128,11 @@ def test_laplace_std_reports_an_undetermined_parameter_as_inf():
     rng = np.random.default_rng(1)
     J = np.column_stack([rng.normal(size=50), np.zeros(50)])  # d_r has no effect
     r = 0.1 * rng.normal(size=50)
-    width_std, depth_std = _laplace_std(J, r, np.zeros(2), Bounds())
+    width_std, depth_std = laplace_std(J, r, np.zeros(2), Bounds())
     assert np.isfinite(width_std) and width_std > 0 and depth_std == np.inf
     # Determined: both finite, and the width's matches the plain inverse.
     J[:, 1] = rng.normal(size=50)
-    width_std, depth_std = _laplace_std(J, r, np.zeros(2), Bounds())
+    width_std, depth_std = laplace_std(J, r, np.zeros(2), Bounds())
     s2 = max(float(r @ r) / 48, 1 / 50)
     lo, hi = Bounds().width
     dp = np.sqrt(lo * hi) * np.log(hi / lo) * 0.25  # at u = 0: sigmoid 1/2
@@ -221,16 +221,12 @@ def test_identify_recovers_width_and_depth_from_the_default_start(recording):
 
 
 def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypatch):
-    # A recording of the same length at another speed (same solver sub-step count) and other
-    # loop settings reuses the compiled evaluation: the simulator is not traced again.
-    traces = []
-    original = fit_module.simulate
-
-    def counting(*args, **kwargs):
-        traces.append(1)
-        return original(*args, **kwargs)
-
-    monkeypatch.setattr(fit_module, "simulate", counting)
+    # A recording of the same length at another speed (same solver sub-step count) reuses the
+    # compiled evaluation: the simulator is not traced again.
+    traces, original = [], problem_module.simulate
+    monkeypatch.setattr(
+        problem_module, "simulate", lambda *a, **k: traces.append(1) or original(*a, **k)
+    )
     jax.clear_caches()
     other = bj.simulate(bj.OuterRaceDefect(0.3e-3, 3e-6), rpm=1740.0, duration=1.0, fs=FS)
     quick = IdentifyOptions(n_starts=3, max_iterations=2)
@@ -238,8 +234,11 @@ def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypat
     n_first = len(traces)
     assert n_first >= 1
     second = identify(np.asarray(other.signal), FS, 1740.0, fault="outer", options=quick)
+    assert len(traces) == n_first and second.iterations >= 1
+    # Reused, the compiled evaluation gives the first recording's fit back to the last bit.
+    again = identify(recording, FS, RPM, fault="outer", options=quick)
     assert len(traces) == n_first
-    assert second.seconds < first.seconds
+    assert (again.width, again.depth, again.loss) == (first.width, first.depth, first.loss)
 
 
 @pytest.mark.parametrize(
@@ -482,7 +481,7 @@ def test_raw_lines_are_read_at_the_recordings_own_fault_frequency():
     )
     x = np.asarray(sim.signal)
     spec = FeatureSpec.for_recording("outer", fs, rpm, G)
-    f0 = fault_frequency(G, rpm, "outer")
+    f0 = bj.OuterRaceDefect.fault_frequency(G, rpm)
     grid_step = 0.5 * (fs / x.size) / (0.45 * fs)
     for y in (x, np.asarray(bj.add_sensor_noise(x, snr_db=3.0, seed=5))):
         assert abs(float(line_frequency_scale(y, fs, f0, spec)) - (1 + error)) <= grid_step

@@ -45,11 +45,16 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from .. import signal as sig
-from ..geometry import BearingGeometry, fault_frequencies
+from ..defects import InnerRaceDefect, NoDefect, OuterRaceDefect, defect_type
+from ..geometry import BearingGeometry
 
-FITTED_FAULTS = ("outer", "inner")
-# Entry-exit intervals of CWRU-size pits are 0.1-0.35 ms at ~1750 rpm (physics.md): below
-# 24 kHz they span fewer than ~3 samples and the read-out is meaningless.
+FITTED_DEFECTS = (OuterRaceDefect, InnerRaceDefect)
+"""The defect types `identify` fits: the race defects."""
+FITTED_FAULTS = tuple(kind.fault for kind in FITTED_DEFECTS)
+"""Their fault names: "outer", "inner"."""
+# Entry-exit intervals of CWRU-size pits are 0.1-0.35 ms at ~1750 rpm (the pit's width over
+# the contact point's rolling speed, `interval.rolling_speed`): below 24 kHz they span fewer
+# than ~3 samples and the read-out is meaningless.
 MIN_INTERVAL_FS = 24_000.0
 MAX_INTERVAL_S = 1.5e-3
 MAX_RAW_LINES = 96
@@ -120,7 +125,7 @@ class FeatureSpec(eqx.Module):
         their count rounded down to a multiple of 8 so that nearby speeds share a shape (and
         the compiled fit); with the feature window's length `window_s`, less the harmonics
         it blends (`blended_harmonics`)."""
-        f0 = float(fault_frequency(geometry, rpm, fault))
+        f0 = float(defect_type(fault).fault_frequency(geometry, rpm))
         n_below = math.floor(0.45 * fs / f0)
         n_raw = int(min(MAX_RAW_LINES, max(3, n_below - n_below % 8 if n_below >= 8 else n_below)))
         if window_s is not None and "blended_raw_lines" not in kwargs:
@@ -161,12 +166,6 @@ class Features(eqx.Module):
         return self.bands_sigma, self.raw_lines_sigma, self.envelope_lines_sigma
 
 
-def fault_frequency(geometry: BearingGeometry, rpm: ArrayLike, fault: str) -> Array:
-    """Characteristic frequency (Hz) of an outer- or inner-race fault."""
-    f = fault_frequencies(geometry, rpm)
-    return f.bpfo if fault == "outer" else f.bpfi
-
-
 def blended_harmonics(
     geometry: BearingGeometry, rpm: float, fault: str, n: int, window_s: float
 ) -> tuple[int, ...]:
@@ -183,10 +182,11 @@ def blended_harmonics(
     windows; the other harmonics agree within 1 %. (Such a line pulled 4 s, 12 kHz fits of
     small defects 9-14 % high in d_r.)
     """
-    if fault != "inner":
+    kind = defect_type(fault)
+    if kind.family == NoDefect.family:  # the fault's own lines are the compliance's
         return ()
-    f = fault_frequencies(geometry, rpm)
-    bpfi, bpfo = float(f.bpfi), float(f.bpfo)
+    bpfi = float(kind.fault_frequency(geometry, rpm))
+    bpfo = float(NoDefect.fault_frequency(geometry, rpm))
     k = np.arange(1, n + 1)
     partners = np.arange(1, COMPLIANCE_HARMONICS + 1) * bpfo
     gap = np.min(np.abs(k[:, None] * bpfi - partners[None, :]), axis=1)
@@ -207,7 +207,7 @@ def sideband_resolving_turns(geometry: BearingGeometry) -> int:
     loss was 6.4 (1797 rpm) and 8.5 (1730 rpm) with the 15 turns closest to 0.5 s, 0.017
     and 0.018 with 38. The 6205 (5.415 fr) and the paper's bearing (5.423 fr) need 5.
     """
-    ratio = float(fault_frequencies(geometry, 60.0).bpfi)  # BPFI / fr: at 1 rev/s
+    ratio = float(InnerRaceDefect.fault_frequency(geometry, 60.0))  # BPFI / fr: at 1 rev/s
     gap = abs(ratio - round(ratio))
     return math.ceil(2.0 / max(gap, 1e-3))
 
@@ -260,8 +260,9 @@ def features(
     x = jnp.asarray(x)
     x = x - jnp.mean(x)
     n = x.shape[-1]
-    f0 = fault_frequency(geometry, rpm, spec.fault)
-    fr = jnp.asarray(rpm) / 60.0
+    kind = defect_type(spec.fault)
+    f0 = kind.fault_frequency(geometry, rpm)
+    side_hz = kind.sideband_frequency(geometry, rpm)  # fr for the inner race, else None
 
     bands, bands_sigma = band_powers(x, fs, spec.band_edges(fs))
 
@@ -281,9 +282,9 @@ def features(
 
     ses_freqs, ses = sig.squared_envelope_spectrum(x, fs, window="hann")
     env = [_height(sig.harmonics(ses_freqs, ses, f0, n=spec.n_envelope_lines, window="hann"))]
-    if spec.fault == "inner":
+    if side_hz is not None:
         for k in range(1, spec.n_sideband_harmonics + 1):
-            side = sig.sidebands(ses_freqs, ses, k * f0, fr, orders=(1,), window="hann")
+            side = sig.sidebands(ses_freqs, ses, k * f0, side_hz, orders=(1,), window="hann")
             env.append(_height(side))
 
     envelope = sig.envelope(x)
@@ -383,7 +384,7 @@ def recording_features(
     x = jnp.asarray(x)
     n = x.shape[-1]
     # The recording's own fault frequency (all kinematic lines scale with the speed).
-    f0 = fault_frequency(geometry, rpm, spec.fault)
+    f0 = defect_type(spec.fault).fault_frequency(geometry, rpm)
     rpm = rpm * line_frequency_scale(x, fs, f0, spec)
     starts = segment_starts(n, segment)
     windows = x[jnp.asarray(starts)[:, None] + jnp.arange(segment)[None, :]]

@@ -1,0 +1,82 @@
+"""`FitModel`: the model `identify` fits a recording with, and its two presets.
+
+`FitModel.simulator()` is the paper's model, flat defect and no transfer path: the model
+`bearing-jax simulate` makes recordings with, right for those. `FitModel.rig()` is for a real
+test rig: the ball profile (an EDM pit is far deeper than a ball can sink into it, so the
+ball sees its effective drop, `defects.ball_drop`), a housing resonator (`model.Resonator`'s
+default, 3.5 kHz, where reports put the CWRU drive-end fault resonance) through which the
+accelerometer sees the impacts, and the model-free entry-exit interval as one residual where
+the sample rate resolves it (`IdentifyOptions.interval_prior`): the variant
+`identify/cwru_sizes.py` measures best on the CWRU records (docs/identification.md).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+
+from ..model import ModelParameters, Resonator
+from .options import IdentifyOptions
+
+
+class FitModel(eqx.Module):
+    """What `identify` fits a recording with: the defect profile, the model's parameters (a
+    housing resonator or none) and whether the entry-exit interval enters the loss.
+
+    `params` goes to `identify(params=...)`, `options(...)` gives the `IdentifyOptions`.
+
+    Attributes:
+        profile: "flat" (the paper's defect) or "ball" (d_r capped at the ball's reach).
+        params: the simulator's parameters; None: `ModelParameters()` (no resonator).
+        interval_prior: see `IdentifyOptions.interval_prior`.
+    """
+
+    profile: str = "flat"
+    params: ModelParameters | None = None
+    interval_prior: bool = False
+
+    @classmethod
+    def simulator(cls) -> FitModel:
+        """The paper's flat defect, no resonator: the model's own recordings."""
+        return cls()
+
+    @classmethod
+    def rig(cls, resonator: Resonator = Resonator()) -> FitModel:  # noqa: B008 (immutable)
+        """A real rig: the ball profile, a housing `resonator` and the interval prior."""
+        return cls("ball", ModelParameters(resonator=resonator), True)
+
+    @property
+    def resonator(self) -> Resonator | None:
+        return None if self.params is None else self.params.resonator
+
+    def options(self, **settings) -> IdentifyOptions:
+        """`IdentifyOptions(**settings)` with this model's profile and interval prior (a
+        `profile` in `settings` overrides the model's)."""
+        return IdentifyOptions(
+            **{"profile": self.profile, "interval_prior": self.interval_prior, **settings}
+        )
+
+    def description(self) -> str:
+        """In words, e.g. "ball profile, 3.5 kHz housing resonator, entry-exit interval prior"."""
+        parts = ["the paper's flat defect" if self.profile == "flat" else f"{self.profile} profile"]
+        resonator = self.resonator
+        if resonator is None:
+            parts.append("no resonator")
+        else:
+            parts.append(f"{float(resonator.frequency_hz) / 1e3:g} kHz housing resonator")
+        if self.interval_prior:
+            parts.append("entry-exit interval prior")
+        return ", ".join(parts)
+
+
+FIT_MODELS = {"simulator": FitModel.simulator(), "rig": FitModel.rig()}
+"""The preset models by the names the CLI's `--model` takes."""
+
+
+def choose_fit_model(name: str, *, catalog_record: bool) -> tuple[str, FitModel]:
+    """The preset `name`, or for "auto" the rig model for a CWRU catalog record (a recording
+    of a real rig) and the simulator model otherwise; returns the name chosen and the model."""
+    if name == "auto":
+        name = "rig" if catalog_record else "simulator"
+    if name not in FIT_MODELS:
+        raise ValueError(f"model must be auto or one of {', '.join(FIT_MODELS)}, got {name!r}")
+    return name, FIT_MODELS[name]

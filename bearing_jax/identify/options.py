@@ -1,0 +1,78 @@
+"""`IdentifyOptions`: the settings of `identify` (start, budget, window, profile, method)."""
+
+from __future__ import annotations
+
+import equinox as eqx
+
+from ..defects import OuterRaceDefect, defect_type
+from ..geometry import BearingGeometry, bearing
+from .features import sideband_resolving_turns
+from .methods import AbstractFitMethod, LevenbergMarquardt, fit_method
+
+# Default feature windows (s); the inner race's is rounded to whole shaft turns.
+OUTER_WINDOW_S = 0.2
+INNER_WINDOW_S = 0.5
+
+
+class IdentifyOptions(eqx.Module):
+    """Settings of `identify` (all static).
+
+    Attributes:
+        start: (width m, depth m) of the default start.
+        n_starts: initial guesses evaluated (vmapped); the default start is one of them.
+        max_iterations: iteration budget.
+        sim_duration: simulated seconds per loss evaluation (after `settle`), which is also
+            the window the recording's features are averaged over; None: 0.2 s for an outer-
+            race fault (periodic at BPFO) and, for an inner-race one, the whole number of
+            shaft turns at the nominal speed closest to 0.5 s, or more where the bearing's
+            sidebands need them (`features.sideband_resolving_turns`: 38 for the 6203, 1.3 s
+            at 1750 rpm). The inner race's impacts move through the load zone once per shaft
+            turn, so a window's features depend on the shaft phase it starts at unless it
+            spans whole turns (the Hann window's squared weights then have no component at
+            the turn's harmonics).
+        settle: seconds simulated and dropped before each evaluation.
+        step_deg: solver step (degrees of shaft rotation).
+        profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
+            the drop a ball can reach into a pit narrower than itself, `defects.ball_drop`).
+        coherent_raw_lines: read the raw-spectrum lines that one window does not measure
+            to 30 % from the recording's whole length (True: far above sensor noise), or average
+            every line over the windows like the other features (False: for a recording whose
+            speed wanders); see `recording_features`.
+        interval_prior: where the recording resolves an entry-exit interval
+            (`interval.entry_exit_interval`), add the model-free width it implies to the loss
+            as one residual, (width - w_interval) / sigma with sigma = 10 % of it and the
+            read-out's resolution. Off by default: for a recording of this model the spectral
+            features are far more precise; on real records they are confounded by the
+            transfer path, and the interval is not.
+        method: the fit method, `LevenbergMarquardt()` (the default) or `Adam()`, or its
+            name "lm" or "adam" (see `methods`).
+        rtol: convergence: relative loss decrease per iteration.
+        step_tol: convergence: step size in the unconstrained parameters.
+    """
+
+    start: tuple[float, float] = (0.3e-3, 3e-6)
+    n_starts: int = 5
+    max_iterations: int = 25
+    sim_duration: float | None = None
+    settle: float = 0.05
+    step_deg: float = 0.01
+    profile: str = "flat"
+    coherent_raw_lines: bool = True
+    interval_prior: bool = False
+    method: AbstractFitMethod = eqx.field(default=LevenbergMarquardt(), converter=fit_method)
+    rtol: float = 1e-4
+    step_tol: float = 1e-3
+
+    def window_seconds(
+        self, fault: str, rpm: float, geometry: BearingGeometry | str = "6205"
+    ) -> float:
+        """Seconds simulated per evaluation (and the recording's feature window) for a
+        recording at nominal speed `rpm` (rev/min) of bearing `geometry`: for an inner-race
+        fault, at least the turns that resolve its sidebands (`sideband_resolving_turns`)."""
+        if self.sim_duration is not None:
+            return float(self.sim_duration)
+        if defect_type(fault) is OuterRaceDefect:
+            return OUTER_WINDOW_S
+        turn = 60.0 / rpm
+        turns = max(round(INNER_WINDOW_S / turn), 1, sideband_resolving_turns(bearing(geometry)))
+        return turns * turn

@@ -1,0 +1,263 @@
+"""The fit problem: a checked recording's features and the jitted evaluation of the model's.
+
+An evaluation is two module-level jitted functions: the simulated features and their
+forward-mode Jacobian (the solver run, `simulate_features`), then the residuals and their
+Jacobian from those (`evaluate`: cheap, so the noise errors' reference can be renewed without
+another run). Both take the fitted vector, the recorded features and the settings as
+arguments, so a second recording of the same length, rate and settings reuses the compiled
+code (the speed is traced; the solver's sub-step count, which sets shapes, comes from a speed
+rounded with `canonical_step_rpm`). `Evaluator` ties them to one recording.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from ..antialias import DEFAULT_OVERSAMPLE
+from ..defects import defect_type
+from ..geometry import BearingGeometry, bearing
+from ..model import ModelParameters
+from ..simulate import simulate, solver_step
+from .features import FITTED_FAULTS, Features, FeatureSpec, features, recording_features
+from .interval import entry_exit_interval
+from .loss import LossWeights, Residuals, expected_features, residuals
+from .options import IdentifyOptions
+from .parameters import Bounds, to_physical
+
+MIN_FAULT_PERIODS = 20
+# The model-free interval width's systematic error: the read-out lands within about 10 % of
+# the width on the paper's flat model and on the CWRU records it resolves
+# (docs/identification.md).
+INTERVAL_RELATIVE_ERROR = 0.1
+
+
+def check_recording(x: np.ndarray, fs: float, rpm: float, geometry, fault: str) -> None:
+    """Raise ValueError for a recording `identify` cannot fit, saying why."""
+    if fault not in FITTED_FAULTS:
+        raise ValueError(f"fault must be one of {', '.join(FITTED_FAULTS)}, got {fault!r}")
+    if not (math.isfinite(fs) and fs > 0):
+        raise ValueError(f"fs must be a positive number, got {fs!r}")
+    if not (math.isfinite(rpm) and rpm > 0):
+        raise ValueError(f"rpm must be a positive number, got {rpm!r}")
+    if x.ndim != 1:
+        raise ValueError(f"the recording must be one channel (1-D), got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("the recording holds NaN or infinite samples")
+    if np.std(x) == 0:
+        raise ValueError("the recording is constant: nothing to fit")
+    f0 = float(defect_type(fault).fault_frequency(geometry, rpm))
+    periods = x.size / fs * f0
+    if periods < MIN_FAULT_PERIODS:
+        raise ValueError(
+            f"the recording covers {periods:.1f} periods of the fault frequency ({f0:.1f} Hz);"
+            f" at least {MIN_FAULT_PERIODS} are needed ({MIN_FAULT_PERIODS / f0:.2f} s)"
+        )
+
+
+class Problem(eqx.Module):
+    """Everything the simulated features depend on besides the fitted vector u.
+
+    Static settings are Python values (hashed by `eqx.filter_jit`), the nominal speed is an
+    array, so one compiled evaluation serves every recording of the same shape and settings.
+    """
+
+    fault: str = eqx.field(static=True)
+    fs: float = eqx.field(static=True)
+    n_samples: int = eqx.field(static=True)
+    step_rpm: float = eqx.field(static=True)
+    geometry: BearingGeometry
+    params: ModelParameters | None
+    bounds: Bounds
+    weights: LossWeights
+    spec: FeatureSpec
+    profile: str = eqx.field(static=True)
+    step_deg: float = eqx.field(static=True)
+    settle: float = eqx.field(static=True)
+    rpm: Array
+    # The model-free width and its error (m), or nan: an extra residual when finite.
+    interval_width: Array
+    interval_sigma: Array
+
+    def residuals(
+        self, u: Array, simulated: Features, recorded: Features, reference: Features
+    ) -> tuple[Array, Residuals]:
+        """The residual vector at u with features `simulated` (the feature residuals, errors
+        taken at `reference`, then the interval prior's) and the feature fit."""
+        out = residuals(recorded, simulated, self.weights, reference)
+        width = to_physical(u, self.bounds, self.rpm).width
+        known = jnp.isfinite(self.interval_width)
+        prior = jnp.where(
+            known, (width - jnp.where(known, self.interval_width, 0.0)) / self.interval_sigma, 0.0
+        )
+        return jnp.concatenate([out.residuals, prior[None]]), out
+
+    def simulated_features(self, u: Array) -> Features:
+        p = to_physical(u, self.bounds, self.rpm)
+        defect = defect_type(self.fault)(width=p.width, depth=p.depth, profile=self.profile)
+        model = dict(bearing_name=self.geometry, params=self.params)
+        timing = dict(duration=self.n_samples / self.fs, fs=self.fs, settle=self.settle)
+        solver = dict(step_deg=self.step_deg, step_rpm=self.step_rpm, throw=False)
+        sim = simulate(defect, rpm=p.rpm, **model, **timing, **solver)
+        return features(sim.signal[: self.n_samples], self.fs, p.rpm, self.geometry, self.spec)
+
+
+class Simulation(eqx.Module):
+    """The simulated features at u and their forward-mode Jacobian (trailing axis: u)."""
+
+    features: Features
+    jacobian: Features
+
+
+class Evaluation(eqx.Module):
+    """The residuals at u, their Jacobian, the closed-form gain and noise, the features."""
+
+    jacobian: Array
+    residuals: Array
+    gain: Array
+    noise: Array
+    simulated: Features
+
+    def predicted(self, recorded: Features) -> Features:
+        """The recorded features as the model predicts them here (`loss.expected_features`)."""
+        return expected_features(recorded, self.simulated, self.gain, self.noise)
+
+
+@eqx.filter_jit
+def simulate_features(u: Array, problem: Problem) -> Simulation:
+    """The expensive part of an evaluation: the solver run, differentiated in forward mode."""
+
+    def twice(v):
+        sim = problem.simulated_features(v)
+        return sim, sim
+
+    jac, sim = jax.jacfwd(twice, has_aux=True)(u)
+    return Simulation(sim, jac)
+
+
+@eqx.filter_jit
+def evaluate(
+    u: Array, simulation: Simulation, problem: Problem, recorded: Features, reference: Features
+) -> Evaluation:
+    """Residuals at u and their Jacobian, from a simulation at u: cheap, so the errors'
+    reference can change without running the solver again."""
+    sim = simulation.features
+    r, out = problem.residuals(u, sim, recorded, reference)
+    # dr/du = the prior's direct dependence + dr/dfeatures . dfeatures/du.
+    direct = jax.jacfwd(lambda v: problem.residuals(v, sim, recorded, reference)[0])(u)
+    _, along = jax.linearize(lambda f: problem.residuals(u, f, recorded, reference)[0], sim)
+    through = jax.vmap(along, in_axes=-1, out_axes=-1)(simulation.jacobian)
+    return Evaluation(direct + through, r, out.gain, out.noise, sim)
+
+
+@eqx.filter_jit
+def start_losses(starts: Array, problem: Problem, recorded: Features) -> Array:
+    """The loss at each row of `starts` (errors at the recorded values): one vmapped batch of
+    simulations."""
+
+    def loss(u):
+        sim = problem.simulated_features(u)
+        return jnp.sum(problem.residuals(u, sim, recorded, recorded)[0] ** 2)
+
+    return jax.vmap(loss)(starts)
+
+
+_recording_features = eqx.filter_jit(recording_features)
+
+
+def canonical_step_rpm(rpm: float, fs: float, step_deg: float) -> float:
+    """A speed (rpm) giving the same solver sub-step count as `rpm`, rounded to a grid, so
+    that nearby speeds share one compiled simulation (the count is what sets shapes)."""
+    n_sub, _ = solver_step(rpm, fs, step_deg, DEFAULT_OVERSAMPLE)
+    internal = 1.0 / (DEFAULT_OVERSAMPLE * fs)
+    # ceil(internal * rpm * 6 / step_deg) = n_sub for any rpm in ((n_sub - 1), n_sub] * c.
+    return (n_sub - 0.5) * step_deg / (6.0 * internal)
+
+
+def _interval_prior(x, fs, rpm, geometry, options: IdentifyOptions) -> dict:
+    nan = jnp.asarray(math.nan)
+    if not options.interval_prior:
+        return {"interval_width": nan, "interval_sigma": jnp.asarray(1.0)}
+    iv = entry_exit_interval(x, fs, rpm, bearing_name=geometry)
+    if not iv.resolved:
+        return {"interval_width": nan, "interval_sigma": jnp.asarray(1.0)}
+    sigma = math.hypot(iv.width_std_m, INTERVAL_RELATIVE_ERROR * iv.width_m)
+    return {"interval_width": jnp.asarray(iv.width_m), "interval_sigma": jnp.asarray(sigma)}
+
+
+class Evaluator(eqx.Module):
+    """One recording's fit problem and features, and the evaluations of the model against it
+    (`evaluate`, `at_prediction`, `start_losses`)."""
+
+    problem: Problem
+    recorded: Features
+
+    @classmethod
+    def create(
+        cls, signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec
+    ) -> Evaluator:
+        """Check the recording and read its features (the arguments are `identify`'s)."""
+        geometry = bearing(bearing_name)
+        x = np.asarray(signal, dtype=np.float64)
+        check_recording(x, fs, rpm, geometry, fault)
+        n_window = min(int(round(options.window_seconds(fault, rpm, geometry) * fs)), x.size)
+        if spec is None:
+            spec = FeatureSpec.for_recording(fault, fs, rpm, geometry, window_s=n_window / fs)
+        problem = Problem(
+            fault=fault,
+            fs=fs,
+            n_samples=n_window,
+            step_rpm=canonical_step_rpm(rpm * (1.0 + bounds.rpm_tolerance), fs, options.step_deg),
+            geometry=geometry,
+            params=params,
+            bounds=bounds,
+            weights=weights,
+            spec=spec,
+            profile=options.profile,
+            step_deg=float(options.step_deg),
+            settle=float(options.settle),
+            rpm=jnp.asarray(rpm),
+            **_interval_prior(x, fs, rpm, geometry, options),
+        )
+        samples = jnp.asarray(x)
+        recorded = _recording_features(
+            samples, fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
+        )
+        return cls(problem, recorded)
+
+    def evaluate(
+        self, u, reference: Features, simulation: Simulation | None = None
+    ) -> tuple[Simulation, Evaluation, float]:
+        """The evaluation at u with the noise errors at `reference` (a new solver run unless
+        `simulation`, at u, is given), and its loss (inf where not finite)."""
+        u = jnp.asarray(u)
+        if simulation is None:
+            simulation = simulate_features(u, self.problem)
+        ev = evaluate(u, simulation, self.problem, self.recorded, reference)
+        loss = float(jnp.sum(ev.residuals**2))
+        return simulation, ev, loss if math.isfinite(loss) else math.inf
+
+    def reweighted(
+        self, u, simulation: Simulation, ev: Evaluation
+    ) -> tuple[Features, Evaluation, float]:
+        """The noise errors' reference moved to the prediction of evaluation `ev` (at u), and
+        the evaluation at u with it (from `simulation`, at u: no solver run)."""
+        reference = ev.predicted(self.recorded)
+        _, ev, loss = self.evaluate(u, reference, simulation)
+        return reference, ev, loss
+
+    def at_prediction(self, u) -> tuple[Features, Evaluation, float]:
+        """`reweighted` from a first evaluation at u with the errors at the recorded values,
+        which only fits the gain that the prediction needs (see `loss.expected_features`)."""
+        simulation, ev, _ = self.evaluate(u, self.recorded)
+        return self.reweighted(u, simulation, ev)
+
+    def start_losses(self, starts: np.ndarray) -> np.ndarray:
+        """The loss at each row of `starts`, non-finite ones as inf."""
+        losses = np.asarray(start_losses(jnp.asarray(starts), self.problem, self.recorded))
+        return np.where(np.isfinite(losses), losses, np.inf)

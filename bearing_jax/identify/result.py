@@ -1,0 +1,98 @@
+"""`Identification`: what `identify` returns, and what a user should know before trusting it."""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import numpy as np
+
+from .features import Features
+
+# Relative Laplace std of d_r above which `Identification.warnings` calls it loose.
+LOOSE_DEPTH = 0.2
+# Loss above which `Identification.warnings` calls the fit a misfit: each feature group
+# contributes about 1 when the model reproduces a recording to its errors.
+MISFIT_LOSS = 10.0
+
+
+class Identification(eqx.Module):
+    """Result of `identify`, SI units (m, m, rpm).
+
+    Attributes:
+        width, depth: the estimate; width_std, depth_std: Laplace standard deviations.
+        rpm: the speed used (fitted when `Bounds.rpm_tolerance` > 0).
+        loss: final loss; history: loss per iteration (first entry: at the start).
+        converged: whether the stopping rule was met within the budget.
+        iterations: iterations run. seconds: wall time.
+        gain, noise: closed-form transfer gain and white-noise level at the optimum.
+        recorded, simulated: features of the recording and of the fitted simulation.
+        at_bound: (width, depth): whether each estimate sits on its search box's edge
+            (within 1 % of the box, in log scale).
+    """
+
+    width: float
+    depth: float
+    width_std: float
+    depth_std: float
+    rpm: float
+    loss: float
+    history: np.ndarray
+    converged: bool
+    iterations: int
+    seconds: float
+    gain: float
+    noise: float
+    recorded: Features
+    simulated: Features
+    at_bound: tuple[bool, bool] = (False, False)
+
+    def warnings(self) -> list[str]:
+        """What a user should know before trusting the numbers (empty when nothing)."""
+        out = []
+        if not self.converged:
+            out.append(
+                f"the fit did not converge within {self.iterations} iterations: treat the"
+                " estimate with care"
+            )
+        for name, std, edge in (
+            ("width", self.width_std, self.at_bound[0]),
+            ("d_r", self.depth_std, self.at_bound[1]),
+        ):
+            if edge:
+                out.append(f"the {name} estimate sits on the search box's edge: not a measurement")
+            elif not math.isfinite(std):
+                out.append(
+                    f"the {name} is not determined by this recording (the loss does not curve"
+                    " along it: infinite Laplace std)"
+                )
+        if self.loss > MISFIT_LOSS:
+            out.append(
+                f"the simulation does not reproduce this recording's features (loss"
+                f" {self.loss:.3g}; fits of the model's own recordings end near 1 or below):"
+                " the estimates and their std describe the best misfit, not the defect (on a"
+                " real rig the transfer path and slip shape the spectra)"
+            )
+            return out
+        loose = math.isfinite(self.depth_std) and not self.at_bound[1]
+        if loose and self.depth_std > LOOSE_DEPTH * self.depth:
+            out.append(
+                f"d_r is determined to +-{100 * self.depth_std / self.depth:.0f} % only: it rests"
+                " on the weakest raw-spectrum lines, which sensor noise buries; a longer"
+                " recording sharpens it"
+            )
+        return out
+
+    def as_dict(self) -> dict:
+        """The CLI's JSON: mm and um, plus rpm, loss, converged, iterations, seconds."""
+        return {
+            "width_mm": self.width * 1e3,
+            "depth_um": self.depth * 1e6,
+            "width_std_mm": self.width_std * 1e3,
+            "depth_std_um": self.depth_std * 1e6,
+            "rpm": self.rpm,
+            "loss": self.loss,
+            "converged": self.converged,
+            "iterations": self.iterations,
+            "seconds": self.seconds,
+        }
