@@ -5,48 +5,47 @@ For each record present in `../shared/data/cwru` (inner race 105-109 and 209, ou
 135 and 234; drive-end channel, in g: the loss is free of the transfer path, so units do not
 matter), the speed comes from the diagnosis (`diagnose(...).rpm`, the speed whose kinematic
 frequencies fit the fault lines, as `bearing-jax identify` does), and width and d_r are fitted in
-five model variants:
+five model variants (`bearing_jax.identify.FitModel`):
 
-- `flat`: the paper's model, a flat extra clearance d_r over the width;
+- `flat`: the paper's model, a flat extra clearance d_r over the width (`FitModel.simulator()`);
 - `ball`: d_r capped at the depth a ball can reach into a pit of that width (w^2 / (8 r));
-- `flat+res`, `ball+res`: the same with a housing resonator at 3.5 kHz
-  (`ModelParameters(resonator=Resonator(frequency_hz=3500.0))`), the measured channel then being
-  the resonator's acceleration;
-- `ball+res+interval`: `ball+res` with `IdentifyOptions(interval_prior=True)`: where the record
-  resolves an entry-exit interval, the model-free width it implies enters the loss (added after
-  the other four had been measured, once the interval read-out was seen to work on real records).
+- `flat+res`, `ball+res`: the same with the rig model's housing resonator at 3.5 kHz, the
+  measured channel then being the resonator's acceleration;
+- `ball+res+interval`: `ball+res` with the interval prior (`IdentifyOptions.interval_prior`):
+  where the record resolves an entry-exit interval, the model-free width it implies enters the
+  loss. This is `FitModel.rig()`, what `bearing-jax identify` fits a CWRU record with.
 
 The model-free interval width of every record is tabulated too. `ball+res` is the variant chosen
-beforehand as the principled one (see identify/README.md): the EDM pits are 0.28 mm deep, far
-deeper than a 7.94 mm ball can sink into them, so only the ball profile describes their geometry,
-and the real accelerometer sees the impacts through a structural resonance near 3-4 kHz
-(physics.md), which the band features (400 Hz - 0.45 fs) read.
+beforehand as the principled one: the EDM pits are 0.28 mm deep, far deeper than a 7.94 mm ball
+can sink into them, so only the ball profile describes their geometry, and the real
+accelerometer sees the impacts through a structural resonance near 3-4 kHz
+(docs/identification.md), which the band features (400 Hz - 0.45 fs) read.
 
-    .venv/bin/python identify/cwru_sizes.py --out /tmp/cw
+    .venv/bin/python identify/cwru_sizes.py --out /tmp/cw --readme
     .venv/bin/python identify/cwru_sizes.py --config ball+res --records 130 234
     .venv/bin/python identify/cwru_sizes.py --quick --out /tmp/cw      # two records, smoke test
 
-Writes `cwru_sizes.md` and `cwru_sizes.json` in `--out`; progress on stderr. Exits 0 with a
-message, writing nothing, when the data folder is absent.
+Writes `cwru_sizes.md` and `cwru_sizes.json` in `--out` (with `--readme` also the section of
+that name in identify/README.md); progress on stderr. Exits 0 with a message, writing nothing,
+when the data folder is absent.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from _study import finite_or_none, machine  # sibling module (identify/ is not a package)
+from _study import log, machine, machine_line, parser, write  # sibling module
 
 import bearing_jax as bj
 from bearing_jax.data import CWRU_CATALOG, load_recording
 from bearing_jax.diagnose import diagnose
 from bearing_jax.identify import (
     Bounds,
+    FitModel,
     IdentifyOptions,
     LossWeights,
     expected_features,
@@ -60,18 +59,17 @@ CWRU_DIR = ROOT / ".." / "shared" / "data" / "cwru"
 RECORDS = {"inner": (105, 106, 107, 108, 109, 209), "outer": (130, 131, 132, 133, 135, 234)}
 QUICK_RECORDS = (130, 209)
 INCH = 25.4e-3  # m
-# variant: (profile, resonator, interval prior)
+RIG = FitModel.rig()
 CONFIGS = {
-    "flat": ("flat", False, False),
-    "ball": ("ball", False, False),
-    "flat+res": ("flat", True, False),
-    "ball+res": ("ball", True, False),
-    "ball+res+interval": ("ball", True, True),
+    "flat": FitModel.simulator(),
+    "ball": FitModel(profile="ball"),
+    "flat+res": FitModel(params=RIG.params),
+    "ball+res": FitModel(profile="ball", params=RIG.params),
+    "ball+res+interval": RIG,
 }
 PRINCIPLED = "ball+res"
 GROUPS = ("bands", "raw_lines", "envelope_lines")
 ORDER_MARGIN = 0.02
-RESONATOR_HZ = 3500.0
 
 
 def interval_row(record: int, rec) -> dict:
@@ -111,12 +109,14 @@ def interval_markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def fit_record(
-    record: int, config: str, options: IdentifyOptions, data_dir: Path, log, cache: dict
-) -> dict:
+def _resonator_hz(model: FitModel) -> float | None:
+    return None if model.resonator is None else float(model.resonator.frequency_hz)
+
+
+def fit_record(record: int, config: str, options: IdentifyOptions, data_dir: Path, cache: dict):
     """Diagnose (once per record) and fit one record in one model variant."""
     entry = CWRU_CATALOG[record]
-    profile, resonator, interval_prior = CONFIGS[config]
+    model = CONFIGS[config]
     if record not in cache:
         rec = load_recording(data_dir / f"{record}.mat", channel="DE")
         found = diagnose(rec.signal, rec.fs, rec.rpm, bearing="6205")
@@ -127,15 +127,7 @@ def fit_record(
             f"(confidence {found.confidence:.2f}) at {found.rpm:.1f} rpm (file {rec.rpm:.0f})"
         )
     rec, found = cache[record]
-    params = None
-    if resonator:
-        params = bj.ModelParameters(resonator=bj.Resonator(frequency_hz=RESONATOR_HZ))
-    opts = IdentifyOptions(
-        n_starts=options.n_starts,
-        max_iterations=options.max_iterations,
-        profile=profile,
-        interval_prior=interval_prior,
-    )
+    opts = model.options(n_starts=options.n_starts, max_iterations=options.max_iterations)
     nominal = entry.diameter_in * INCH
     out = {
         "record": record,
@@ -149,8 +141,8 @@ def fit_record(
         "diagnosis": found.fault,
         "diagnosis_confidence": found.confidence,
         "config": config,
-        "profile": profile,
-        "resonator_hz": RESONATOR_HZ if resonator else None,
+        "profile": model.profile,
+        "resonator_hz": _resonator_hz(model),
     }
 
     def progress(iteration: int, loss: float) -> None:
@@ -164,7 +156,7 @@ def fit_record(
             found.rpm,
             fault=entry.fault,
             bearing_name="6205",
-            params=params,
+            params=model.params,
             options=opts,
             progress=progress,
         )
@@ -185,7 +177,7 @@ def fit_record(
         depth_est=fit.depth,
         depth_std=fit.depth_std,
         # What the ball actually sees: d_r, or (ball profile) at most the reachable drop.
-        effective_drop=min(fit.depth, drop) if profile == "ball" else fit.depth,
+        effective_drop=min(fit.depth, drop) if model.profile == "ball" else fit.depth,
         width_err_pct=100.0 * (fit.width / nominal - 1.0),
         converged=fit.converged,
         iterations=fit.iterations,
@@ -266,8 +258,7 @@ def markdown(results: list[dict], checks: list[dict], settings: dict, info: dict
     lines = [
         "# CWRU defect sizes",
         "",
-        f"Machine: {info['cpu']}, {info['cores']} cores (shared), load average "
-        f"{info['load_average']}, {info['device']}, jax {info['jax']}.",
+        machine_line(info),
         f"Settings: {settings['n_starts']} starts, at most {settings['max_iterations']} "
         f"iterations; variants {', '.join(settings['configs'])} (principled: {PRINCIPLED}); "
         "drive-end channel; speed from the diagnosis.",
@@ -315,8 +306,7 @@ def markdown(results: list[dict], checks: list[dict], settings: dict, info: dict
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="records 130, 209; ball+res; 3 iterations")
+    p = parser(__doc__, "records 130, 209; ball+res; 3 iterations")
     p.add_argument("--records", type=int, nargs="+", help="record numbers (default: all present)")
     p.add_argument(
         "--config",
@@ -327,12 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-iterations", type=int, default=None, help="default 25 (quick: 3)")
     p.add_argument("--starts", type=int, default=None, help="initial guesses (default 5; quick 1)")
     p.add_argument("--data", type=Path, default=CWRU_DIR, help="folder of the CWRU .mat files")
-    p.add_argument("--out", type=Path, default=Path("."), help="folder for the .md and .json")
     args = p.parse_args(argv)
-
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
     if not args.data.is_dir():
         log(f"skipped: the CWRU records are not at {args.data.resolve()} (../shared/data/cwru)")
         return 0
@@ -354,10 +339,10 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     info = machine()
-    log(f"machine: {info['cpu']}, {info['cores']} cores, load {info['load_average']}")
+    log(machine_line(info))
     start = time.perf_counter()
     cache: dict = {}
-    results = [fit_record(r, c, options, args.data, log, cache) for r in records for c in configs]
+    results = [fit_record(r, c, options, args.data, cache) for r in records for c in configs]
     checks = order_checks(results)
     intervals = [interval_row(r, cache[r][0]) for r in records]
     settings = {
@@ -365,26 +350,14 @@ def main(argv: list[str] | None = None) -> int:
         "configs": configs,
         "n_starts": options.n_starts,
         "max_iterations": options.max_iterations,
-        "resonator_hz": RESONATOR_HZ,
+        "resonator_hz": _resonator_hz(RIG),
         "principled": PRINCIPLED,
         "quick": quick,
         "total_seconds": time.perf_counter() - start,
     }
-    args.out.mkdir(parents=True, exist_ok=True)
     md = markdown(results, checks, settings, info) + interval_markdown(intervals)
-    (args.out / "cwru_sizes.md").write_text(md)
-    payload = {
-        "machine": info,
-        "settings": settings,
-        "order_checks": checks,
-        "results": results,
-        "intervals": intervals,
-    }
-    (args.out / "cwru_sizes.json").write_text(
-        json.dumps(finite_or_none(payload), indent=2, allow_nan=False) + "\n"
-    )
-    print(md)
-    log(f"wrote {args.out / 'cwru_sizes.md'} and .json")
+    payload = {"machine": info, "settings": settings, "order_checks": checks}
+    write(args, "cwru_sizes", md, {**payload, "results": results, "intervals": intervals})
     return 0
 
 

@@ -7,25 +7,23 @@ adds `--draws` independent noise draws to each simulated recording, and reads ea
 fit's error to first order, at the cost of one evaluation instead of a fit. A mean over the
 draws far from 0 (compared with rms / sqrt(draws)) is a bias of the features or the loss.
 
-    .venv/bin/python identify/noise_bias.py --fault inner --out /tmp/nb     # 12 cases x 6 draws
-    .venv/bin/python identify/noise_bias.py --quick --out /tmp/nb           # smoke test
+    .venv/bin/python identify/noise_bias.py --fault inner --out /tmp/nb --readme  # 12 x 6 draws
+    .venv/bin/python identify/noise_bias.py --quick --out /tmp/nb                 # smoke test
 
-Writes `noise_bias_<fault>.md` and `.json` into `--out`; progress goes to stderr. Noise seeds
-1000, 1001, ... (the study's own draws, not the ones `synthetic_recovery.py` uses).
+Writes `noise_bias_<fault>.md` and `.json` into `--out` (with `--readme` also the section of
+that name in identify/README.md); progress goes to stderr. Noise seeds 1000, 1001, ... (the
+study's own draws, not the ones `synthetic_recovery.py` uses).
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import sys
 import time
-from pathlib import Path
 
+import _study  # sibling module (identify/ is not a package)
 import numpy as np
-from _study import finite_or_none, machine  # sibling module (identify/ is not a package)
-from synthetic_recovery import RATES_HZ, SNRS_DB, draw_cases
+from synthetic_recovery import RATES_HZ, SNRS_DB, draw_cases, simulate_case
 
 import bearing_jax as bj
 from bearing_jax.identify import IdentifyOptions, linearised_estimate
@@ -33,16 +31,10 @@ from bearing_jax.identify import IdentifyOptions, linearised_estimate
 FIRST_NOISE_SEED = 1000
 
 
-def run_case(case: dict, fault: str, duration: float, draws: int, log) -> dict:
+def run_case(case: dict, fault: str, duration: float, draws: int) -> dict:
     """The case with the first-order d_r and width errors (%) of each noise draw."""
-    defect_cls = bj.OuterRaceDefect if fault == "outer" else bj.InnerRaceDefect
     options = IdentifyOptions()
-    clean = bj.simulate(
-        defect_cls(case["width"], case["depth"], profile=options.profile),
-        rpm=case["rpm"],
-        duration=duration,
-        fs=case["fs"],
-    ).signal
+    clean = simulate_case(case, fault, duration, options.profile)
     depth_err, width_err = [], []
     for k in range(draws):
         x = np.asarray(bj.add_sensor_noise(clean, snr_db=case["snr_db"], seed=FIRST_NOISE_SEED + k))
@@ -57,7 +49,9 @@ def run_case(case: dict, fault: str, duration: float, draws: int, log) -> dict:
         )
         depth_err.append(100.0 * (float(est.depth) / case["depth"] - 1.0))
         width_err.append(100.0 * (float(est.width) / case["width"] - 1.0))
-        log(f"    draw {k + 1}/{draws}: d_r {depth_err[-1]:+.1f} %, width {width_err[-1]:+.2f} %")
+        _study.log(
+            f"    draw {k + 1}/{draws}: d_r {depth_err[-1]:+.1f} %, width {width_err[-1]:+.2f} %"
+        )
     return {**case, "depth_err_pct": depth_err, "width_err_pct": width_err}
 
 
@@ -77,9 +71,9 @@ def markdown(result: dict) -> str:
     lines = [
         f"# Noise bias, {s['fault']} race ({s['duration']:g} s recordings, {s['draws']} draws)",
         "",
-        f"Machine: {result['machine']['cpu']}, {result['machine']['cores']} cores,"
-        f" jax {result['machine']['jax']}. First-order errors (one Gauss-Newton step from the"
-        " truth, `linearised_estimate`), % of the truth.",
+        _study.machine_line(result["machine"]),
+        "First-order errors (one Gauss-Newton step from the truth, `linearised_estimate`), % of"
+        " the truth.",
         "",
         "| # | fs kHz | SNR dB | width mm | d_r um | d_r mean | +- s.e. | d_r rms | width mean"
         " | width rms |",
@@ -102,14 +96,9 @@ def markdown(result: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="1 short case, 12 kHz, 10 dB, 2 draws")
-    p.add_argument("--fault", choices=("outer", "inner"), default="outer")
-    p.add_argument("--duration", type=float, default=None, help="recording length (s), default 4")
-    p.add_argument("--cases", type=int, default=None, help="cases drawn (default 16)")
-    p.add_argument("--seed", type=int, default=2024, help="seed of the draw of cases")
+    p = _study.parser(__doc__, "1 short case, 12 kHz, 10 dB, 2 draws")
+    _study.add_draw_options(p)
     p.add_argument("--draws", type=int, default=None, help="noise draws per case (default 6)")
-    p.add_argument("--out", type=Path, default=Path("."), help="folder for the .md and .json")
     args = p.parse_args(argv)
     for name in ("duration", "cases", "draws"):
         value = getattr(args, name)
@@ -124,18 +113,15 @@ def main(argv: list[str] | None = None) -> int:
     snrs = (10.0,) if quick else SNRS_DB
     cases = [c for c in draw_cases(n, args.seed, rates, snrs) if c["snr_db"] is not None]
 
-    def log(message: str) -> None:
-        print(message, file=sys.stderr, flush=True)
-
     t0 = time.perf_counter()
     results = []
     for i, case in enumerate(cases, 1):
-        log(
+        _study.log(
             f"case {case['case']} ({i}/{len(cases)}): {args.fault} race, width"
             f" {case['width'] * 1e3:.3f} mm, d_r {case['depth'] * 1e6:.2f} um, {case['rpm']:.1f}"
             f" rpm, {case['fs'] / 1e3:g} kHz, SNR {case['snr_db']:g} dB"
         )
-        results.append(run_case(case, args.fault, duration, draws, log))
+        results.append(run_case(case, args.fault, duration, draws))
     result = {
         "settings": {
             "fault": args.fault,
@@ -146,17 +132,13 @@ def main(argv: list[str] | None = None) -> int:
             "first_noise_seed": FIRST_NOISE_SEED,
             "quick": quick,
         },
-        "machine": machine(),
+        "machine": _study.machine(),
         "cases": results,
         "summary": _stats([e for c in results for e in c["depth_err_pct"]]),
         "seconds": time.perf_counter() - t0,
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    stem = args.out / f"noise_bias_{args.fault}"
-    text = markdown(result)
-    stem.with_suffix(".md").write_text(text)
-    stem.with_suffix(".json").write_text(json.dumps(finite_or_none(result), indent=1))
-    print(text)
+    name = _study.output_name(f"noise_bias_{args.fault}", args)
+    _study.write(args, name, markdown(result), result)
     return 0
 
 

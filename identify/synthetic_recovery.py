@@ -7,32 +7,31 @@ sensor-noise levels (none, 20, 10 and 3 dB SNR, `bj.add_sensor_noise`), simulate
 at random, not from a tidy grid, so the table does not reward values the project may have tuned
 for.
 
-Targets (issue 4): width within 5 %, d_r within 10 %, a fit under 60 s.
+Targets: width within 5 %, d_r within 10 %, a fit under 60 s.
 
     .venv/bin/python identify/synthetic_recovery.py --out /tmp/sr              # 16 cases
-    .venv/bin/python identify/synthetic_recovery.py --fault inner --out /tmp/sr
+    .venv/bin/python identify/synthetic_recovery.py --fault inner --out /tmp/sr --readme
     .venv/bin/python identify/synthetic_recovery.py --quick --out /tmp/sr      # smoke test
 
 Writes `synthetic_recovery.md` (a markdown table and the summary) and `synthetic_recovery.json`
-(`--fault inner` adds `_inner` to both names); progress goes to stderr. The recording and the
-fit use the same model (flat profile, `ModelParameters()`), so this measures the optimiser and
-the features, not the model's fidelity to real bearings (`cwru_sizes.py` does that).
+(`--fault inner` adds `_inner` to both names, a `--duration` or `--seed` other than 4 s and 2024
+`_16s` or `_seed7`), with `--readme` also the section of that name in identify/README.md;
+progress goes to stderr. The recording and the fit use the same model (flat profile,
+`ModelParameters()`), so this measures the optimiser and the features, not the model's fidelity
+to real bearings (`cwru_sizes.py` does that).
 """
 
 from __future__ import annotations
 
-import argparse
 import itertools
-import json
 import math
 import statistics
 import sys
 import time
-from pathlib import Path
 
+import _study  # sibling module (identify/ is not a package)
 import jax
 import numpy as np
-from _study import finite_or_none, machine  # sibling module (identify/ is not a package)
 
 import bearing_jax as bj
 from bearing_jax.identify import IdentifyOptions, identify
@@ -73,29 +72,28 @@ def draw_cases(n: int, seed: int, rates=RATES_HZ, snrs=SNRS_DB) -> list[dict]:
     return cases
 
 
-def run_case(case: dict, fault: str, duration: float, options: IdentifyOptions, log) -> dict:
+def simulate_case(case: dict, fault: str, duration: float, profile: str):
+    """The noise-free recording of `case` (`duration` s, the `fault`'s defect type)."""
+    defect = bj.defect_type(fault)(case["width"], case["depth"], profile=profile)
+    return bj.simulate(defect, rpm=case["rpm"], duration=duration, fs=case["fs"]).signal
+
+
+def run_case(case: dict, fault: str, duration: float, options: IdentifyOptions) -> dict:
     """Simulate one recording, fit it, and return the case with the estimate and its errors."""
-    defect_cls = bj.OuterRaceDefect if fault == "outer" else bj.InnerRaceDefect
     t0 = time.perf_counter()
-    sim = bj.simulate(
-        defect_cls(case["width"], case["depth"], profile=options.profile),
-        rpm=case["rpm"],
-        duration=duration,
-        fs=case["fs"],
-    )
-    x = sim.signal
+    x = simulate_case(case, fault, duration, options.profile)
     if case["snr_db"] is not None:
         x = bj.add_sensor_noise(x, snr_db=case["snr_db"], seed=case["noise_seed"])
     x = np.asarray(x)
     sim_seconds = time.perf_counter() - t0
 
     def progress(iteration: int, loss: float) -> None:
-        log(f"    iteration {iteration}/{options.max_iterations}  loss {loss:.5g}")
+        _study.log(f"    iteration {iteration}/{options.max_iterations}  loss {loss:.5g}")
 
     try:
         fit = identify(x, case["fs"], case["rpm"], fault=fault, options=options, progress=progress)
     except Exception as error:  # a failed fit is a result too: record it and go on
-        log(f"    FAILED: {type(error).__name__}: {error}")
+        _study.log(f"    FAILED: {type(error).__name__}: {error}")
         return {**case, "error": f"{type(error).__name__}: {error}", "sim_seconds": sim_seconds}
     out = {
         **case,
@@ -162,8 +160,7 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
     lines = [
         f"# Synthetic recovery ({settings['fault']} race)",
         "",
-        f"Machine: {info['cpu']}, {info['cores']} cores (shared), load average "
-        f"{info['load_average']}, {info['device']}, jax {info['jax']}.",
+        _study.machine_line(info),
         f"Settings: {settings['cases']} cases drawn with seed {settings['seed']}, recordings "
         f"of {settings['duration']:g} s, profile {settings['profile']}, "
         f"{settings['n_starts']} starts, "
@@ -213,12 +210,8 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="1 short case, 12 kHz, 10 dB, 3 iterations")
-    p.add_argument("--fault", choices=("outer", "inner"), default="outer")
-    p.add_argument("--duration", type=float, default=None, help="recording length (s), default 4")
-    p.add_argument("--cases", type=int, default=None, help="number of cases (default 16)")
-    p.add_argument("--seed", type=int, default=2024, help="seed of the draw of cases")
+    p = _study.parser(__doc__, "1 short case, 12 kHz, 10 dB, 3 iterations")
+    _study.add_draw_options(p)
     p.add_argument("--profile", choices=("flat", "ball"), default="flat")
     p.add_argument("--max-iterations", type=int, default=None, help="default 25 (quick: 3)")
     p.add_argument("--starts", type=int, default=None, help="initial guesses (default 5; quick 1)")
@@ -235,12 +228,12 @@ def main(argv: list[str] | None = None) -> int:
         help="reuse compiled code between cases (default: clear JAX's caches before each fit,"
         " so every time includes compilation, like a fresh `bearing-jax identify`)",
     )
-    p.add_argument("--out", type=Path, default=Path("."), help="folder for the .md and .json")
     args = p.parse_args(argv)
 
     quick = args.quick
     n = args.cases if args.cases is not None else (1 if quick else 16)
-    duration = args.duration if args.duration is not None else (1.0 if quick else 4.0)
+    default_duration = 1.0 if quick else _study.DEFAULT_DURATION
+    duration = args.duration if args.duration is not None else default_duration
     options = IdentifyOptions(
         n_starts=args.starts if args.starts is not None else (1 if quick else 5),
         max_iterations=args.max_iterations or (3 if quick else 25),
@@ -253,24 +246,21 @@ def main(argv: list[str] | None = None) -> int:
     snrs = (10.0,) if quick else SNRS_DB
     cases = draw_cases(n, args.seed, rates, snrs)
 
-    def log(msg: str) -> None:
-        print(msg, file=sys.stderr, flush=True)
-
-    info = machine()
-    log(f"machine: {info['cpu']}, {info['cores']} cores, load {info['load_average']}")
+    info = _study.machine()
+    _study.log(_study.machine_line(info))
     results = []
     for case in cases:
-        log(
+        _study.log(
             f"case {case['case']}/{n}: {args.fault} race, width {case['width'] * 1e3:.3f} mm, "
             f"d_r {case['depth'] * 1e6:.2f} um, {case['rpm']:.1f} rpm, {case['fs'] / 1e3:g} kHz, "
             f"SNR {_snr(case['snr_db'])} dB"
         )
         if not args.warm:
             jax.clear_caches()
-        r = run_case(case, args.fault, duration, options, log)
+        r = run_case(case, args.fault, duration, options)
         results.append(r)
         if "error" not in r:
-            log(
+            _study.log(
                 f"  -> width {r['width_est'] * 1e3:.3f} mm ({r['width_err_pct']:+.1f} %), "
                 f"d_r {r['depth_est'] * 1e6:.2f} um ({r['depth_err_pct']:+.1f} %), "
                 f"{'converged' if r['converged'] else 'NOT converged'}, {r['seconds']:.0f} s"
@@ -290,15 +280,10 @@ def main(argv: list[str] | None = None) -> int:
         "cold": not args.warm,
         "quick": quick,
     }
-    args.out.mkdir(parents=True, exist_ok=True)
-    stem = "synthetic_recovery" + ("" if args.fault == "outer" else "_inner")
-    md = markdown(results, summary, settings, info)
-    (args.out / f"{stem}.md").write_text(md)
     payload = {"machine": info, "settings": settings, "summary": summary, "cases": results}
-    text = json.dumps(finite_or_none(payload), indent=2, allow_nan=False)
-    (args.out / f"{stem}.json").write_text(text + "\n")
-    print(md)
-    log(f"wrote {args.out / stem}.md and .json")
+    name = "synthetic_recovery" + ("" if args.fault == "outer" else "_inner")
+    name = _study.output_name(name, args)
+    _study.write(args, name, markdown(results, summary, settings, info), payload)
     return 0
 
 

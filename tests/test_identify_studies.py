@@ -19,13 +19,10 @@ CWRU_DIR = ROOT / ".." / "shared" / "data" / "cwru"
 
 
 def _run(script: str, out: Path, *extra: str) -> subprocess.CompletedProcess:
-    proc = subprocess.run(
-        [sys.executable, str(STUDIES / script), "--quick", "--out", str(out), *extra],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
+    """Run a study with `--out out` and `extra` (`--quick` by default); it must exit 0."""
+    extra = extra or ("--quick",)
+    command = [sys.executable, str(STUDIES / script), "--out", str(out), *extra]
+    proc = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, f"{script} failed:\n{proc.stderr[-4000:]}"
     return proc
 
@@ -36,8 +33,16 @@ def test_studies_are_scripts_not_a_package():
 
 @pytest.mark.slow
 def test_synthetic_recovery_quick(tmp_path):
-    proc = _run("synthetic_recovery.py", tmp_path)
+    # With --readme the table also replaces its own section of a README, and nothing else.
+    readme = tmp_path / "README.md"
+    other = "<!-- begin: cwru_sizes -->\nkept\n<!-- end: cwru_sizes -->"
+    section = "<!-- begin: synthetic_recovery -->\nold table\n<!-- end: synthetic_recovery -->"
+    readme.write_text(f"# Studies\n\n{section}\n\n{other}\n")
+    proc = _run("synthetic_recovery.py", tmp_path, "--quick", "--readme", str(readme))
     md = (tmp_path / "synthetic_recovery.md").read_text()
+    text = readme.read_text()
+    assert text.startswith("# Studies\n") and "old table" not in text and other in text
+    assert "## Synthetic recovery (outer race)" in text and "| # | fs kHz |" in text
     data = json.loads((tmp_path / "synthetic_recovery.json").read_text())
     assert "| # | fs kHz |" in md and "Summary over" in md
     assert data["settings"]["quick"] and data["summary"]["cases"] == len(data["cases"]) >= 1
@@ -69,21 +74,7 @@ def test_cwru_sizes_quick(tmp_path):
 
 
 def test_cwru_sizes_skips_without_data(tmp_path):
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(STUDIES / "cwru_sizes.py"),
-            "--data",
-            str(tmp_path / "absent"),
-            "--out",
-            str(tmp_path),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 0
+    proc = _run("cwru_sizes.py", tmp_path, "--data", str(tmp_path / "absent"))
     assert "skipped" in proc.stderr
     assert not (tmp_path / "cwru_sizes.json").exists()
 

@@ -21,7 +21,7 @@ def test_rolling_speed_is_the_same_on_both_races():
     inner = (omega - cage) * (big_d - d) / 2  # ... over the inner race, turning with the shaft
     assert rolling_speed(G, rpm) == pytest.approx(outer, rel=1e-12)
     assert rolling_speed(G, rpm) == pytest.approx(inner, rel=1e-12)
-    assert rolling_speed(G, rpm) == pytest.approx(1.76, abs=0.01)  # physics.md: 101 us / 0.178 mm
+    assert rolling_speed(G, rpm) == pytest.approx(1.76, abs=0.01)  # 0.178 mm crossed in 101 us
 
 
 def test_interval_reads_the_paper_model_width_at_48khz():

@@ -65,9 +65,10 @@ COMPLIANCE_HARMONICS = 12
 # Relative error of one window's read of a raw line below which `recording_features` keeps
 # the line's average over the windows instead of reading it from the whole recording.
 # Per window, not of the mean: the mean's error shrinks with the recording's length, and
-# judged by it a longer recording would hand ever weaker lines to the per-window read
-# (measured: 16 s of an inner-race recording at 48 kHz then fitted d_r 16-29 % low in
-# the noisy cases). 0.3 keeps 4 s recordings read as the mean's 10 % did (0.1 sqrt(8)).
+# judged by it a longer recording would hand ever weaker lines to the per-window read, whose
+# floor-corrected height is biased for a weak line (16 s inner-race recordings at 48 kHz then
+# fit d_r 16-29 % low under noise). 0.3 is a 10 % error of the mean of a 4 s recording's
+# eight independent 0.5 s windows (0.1 sqrt(8)).
 CLEAR_LINE_ERROR = 0.3
 # How far (in noise deviations) a comb of raw lines must stand out for `line_frequency_scale`
 # to move the fault frequency.
@@ -371,12 +372,9 @@ def recording_features(
     (measured: the BPFO line of a 4 s recording and of a 0.2 s simulation agree to 0.2 %),
     while the noise per bin falls with it, so the weak low harmonics that carry d_r stand
     sqrt(n / segment) times higher above sensor noise than in the averaged windows. Lines the
-    windows measure clearly keep the windows' average. (That rule was made when every line
-    was searched within +-0.2 % of the highest harmonic: the whole recording then read many
-    inner-race lines 5-16 % below the model window's, since the search took in neighbours
-    that a window blends. Read within two bins, the two reads of a noise-free recording
-    agree to 1 %.) A recording whose speed wanders smears the lines: pass False to average
-    them all.
+    windows measure clearly keep the windows' average (read within two bins, the two reads of
+    a noise-free recording agree to 1 %). A recording whose speed wanders smears the lines:
+    pass False to average them all.
 
     Every feature is read at the recording's own fault frequency: `line_frequency_scale`
     times the nominal one at `rpm`.

@@ -14,9 +14,9 @@ the width is that speed times the interval. The lag must span a few samples to b
 12 kHz a 0.178 mm (0.007") pit lasts ~1.2 samples and is not resolved (`resolved` is False,
 and `min_width` says how wide a defect would have to be); at 48 kHz it is.
 
-Measured on the CWRU records in ../shared/data/cwru (tests/test_interval.py): 0.007" at
-48 kHz (109, 135) and 0.021" at 12 kHz (209, 234) come out within 30 % of the nominal EDM
-diameter; 0.007" at 12 kHz is unresolved.
+On the CWRU records the read-out resolves the 0.007" (0.178 mm) pit at 48 kHz and the 0.021"
+(0.533 mm) pits at 12 kHz, within 30 % of the nominal EDM diameter (tests/test_interval.py;
+the table is in identify/README.md); the 0.007" pits at 12 kHz are unresolved.
 """
 
 from __future__ import annotations

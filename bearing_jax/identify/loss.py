@@ -21,9 +21,9 @@ noise draws). `identify` passes the model's prediction at its current estimate i
 (`expected_features`: iteratively reweighted least squares, whose estimating equation has
 zero mean at the truth; the same draws: +0.7 %). The reference is data, never
 differentiated: differentiating errors that depend on the parameters would bias the fit
-toward larger predictions. The model tolerance stays at the recorded value (taking it at
-the prediction too changed nothing on those draws, +0.6 %, but on real records, which the
-model misses by factors, it weighted a feature up the more the model missed it).
+toward larger predictions. The model tolerance stays at the recorded value: taken at the
+prediction, on real records, which the model misses by factors, it would weight a feature up
+the more the model misses it.
 """
 
 from __future__ import annotations
