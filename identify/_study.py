@@ -64,6 +64,16 @@ def finite_or_none(obj):
     return obj
 
 
+def table(columns: list[str], rows: list[list[str]]) -> list[str]:
+    """A markdown table's lines: the header of `columns`, the rule, then a line per row of cells
+    (a short row, a failed case's, is padded with empty cells)."""
+
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(cells + [""] * (len(columns) - len(cells))) + " |"
+
+    return [line(columns), "|" + "---|" * len(columns), *map(line, rows)]
+
+
 def parser(doc: str, quick: str) -> argparse.ArgumentParser:
     """The options every study takes: `--quick` (what it does: `quick`), `--out`, `--readme`."""
     p = argparse.ArgumentParser(description=doc.split("\n\n")[0])

@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _study import log, machine, machine_line, parser, write  # sibling module
+from _study import log, machine, machine_line, parser, table, write  # sibling module
 
 import bearing_jax as bj
 from bearing_jax.data import CWRU_CATALOG, load_recording
@@ -93,20 +93,16 @@ def interval_markdown(rows: list[dict]) -> str:
         "Model-free entry-exit interval (`bearing_jax.identify.interval`: whitened squared-envelope"
         " autocorrelation; width = rolling speed x interval; unresolved below 3 samples):",
         "",
-        "| record | fault | nominal mm | fs kHz | interval ms | width mm | err % "
-        "| resolves from mm |",
-        "|---|---|---|---|---|---|---|---|",
     ]
+    columns = ["record", "fault", "nominal mm", "fs kHz", "interval ms", "width mm", "err %"]
+    cells = []
     for r in rows:
+        head = [str(r["record"]), r["fault"], f"{r['nominal_mm']:.3f}", f"{r['fs'] / 1e3:g}"]
+        read = ["unresolved", "-", "-"]
         if r["resolved"]:
-            read = f"{r['interval_ms']:.3f} | {r['width_mm']:.3f} | {r['width_err_pct']:+.0f}"
-        else:
-            read = "unresolved | - | -"
-        lines.append(
-            f"| {r['record']} | {r['fault']} | {r['nominal_mm']:.3f} | {r['fs'] / 1e3:g} "
-            f"| {read} | {r['min_width_mm']:.3f} |"
-        )
-    return "\n".join(lines) + "\n"
+            read = [f"{r['interval_ms']:.3f}", f"{r['width_mm']:.3f}", f"{r['width_err_pct']:+.0f}"]
+        cells.append([*head, *read, f"{r['min_width_mm']:.3f}"])
+    return "\n".join(lines + table([*columns, "resolves from mm"], cells)) + "\n"
 
 
 def _resonator_hz(model: FitModel) -> float | None:
@@ -254,6 +250,31 @@ def _yes(v) -> str:
     return "n/a" if v is None else ("yes" if v else "NO")
 
 
+COLUMNS = ["record", "fault", "nominal mm", "load hp", "fs kHz", "rpm", "variant"]
+COLUMNS += ["width mm +- std", "err %", "d_r um +- std", "drop um", "converged", "iters"]
+COLUMNS += ["loss (bands/raw/env)", "s"]
+
+
+def _row(r: dict) -> list[str]:
+    """One fit's cells of the table (`COLUMNS`)."""
+    head = [str(r["record"]), r["fault"], f"{r['nominal_width'] * 1e3:.3f}", str(r["load_hp"])]
+    head += [f"{r['fs'] / 1e3:g}", f"{r['rpm']:.1f}", r["config"]]
+    if "error" in r:
+        return [*head, f"failed: {r['error'][:60]}"]
+    bound = " (bound)" if _at_bound(r["width_est"]) else ""
+    width = f"{r['width_est'] * 1e3:.3f}{bound} +- {_num(r['width_std'], 1e3)}"
+    depth = f"{r['depth_est'] * 1e6:.2f} +- {_num(r['depth_std'], 1e6)}"
+    fit = ["yes" if r["converged"] else "NO", str(r["iterations"])]
+    return [*head, width, f"{r['width_err_pct']:+.0f}", depth, f"{r['effective_drop'] * 1e6:.2f}",
+            *fit, f"{r['loss']:.3g} ({_groups(r)})", f"{r['seconds']:.0f}"]  # fmt: skip
+
+
+def _order_row(c: dict) -> list[str]:
+    every = f"{_yes(c['all_0.007_below_0.021'])} ({c['n_0.007_below_0.021']} of {c['n_0.007']})"
+    pair = f"{c['pair'][0]} < {c['pair'][1]}: {_yes(c['same_load_pair_in_order'])}"
+    return [c["config"], c["fault"], every, pair]
+
+
 def markdown(results: list[dict], checks: list[dict], settings: dict, info: dict) -> str:
     lines = [
         "# CWRU defect sizes",
@@ -266,41 +287,12 @@ def markdown(results: list[dict], checks: list[dict], settings: dict, info: dict
         "search box's edge; `drop` is the effective drop min(d_r, w^2/(8r)) for the ball "
         "profile, d_r for the flat one; the loss is split into its feature groups.",
         "",
-        "| record | fault | nominal mm | load hp | fs kHz | rpm | variant | width mm +- std "
-        "| err % | d_r um +- std | drop um | converged | iters | loss (bands/raw/env) | s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *table(COLUMNS, [_row(r) for r in results]),
     ]
-    for r in results:
-        head = (
-            f"| {r['record']} | {r['fault']} | {r['nominal_width'] * 1e3:.3f} | {r['load_hp']} "
-            f"| {r['fs'] / 1e3:g} | {r['rpm']:.1f} | {r['config']} "
-        )
-        if "error" in r:
-            lines.append(head + f"| failed: {r['error'][:60]} ||||||||")
-            continue
-        lines.append(
-            head + f"| {r['width_est'] * 1e3:.3f}{' (bound)' if _at_bound(r['width_est']) else ''}"
-            f" +- {_num(r['width_std'], 1e3)} "
-            f"| {r['width_err_pct']:+.0f} | {r['depth_est'] * 1e6:.2f} +- "
-            f"{_num(r['depth_std'], 1e6)} | {r['effective_drop'] * 1e6:.2f} "
-            f"| {'yes' if r['converged'] else 'NO'} | {r['iterations']} | {r['loss']:.3g} "
-            f"({_groups(r)}) "
-            f"| {r['seconds']:.0f} |"
-        )
     if checks:
-        lines += [
-            "",
-            'Order 0.007" < 0.021" of the width estimates:',
-            "",
-            '| variant | fault | every 0.007" below the 0.021" | same-load pair (0 hp) |',
-            "|---|---|---|---|",
-        ]
-        for c in checks:
-            lines.append(
-                f"| {c['config']} | {c['fault']} | {_yes(c['all_0.007_below_0.021'])} "
-                f"({c['n_0.007_below_0.021']} of {c['n_0.007']}) "
-                f"| {c['pair'][0]} < {c['pair'][1]}: {_yes(c['same_load_pair_in_order'])} |"
-            )
+        lines += ["", 'Order 0.007" < 0.021" of the width estimates:', ""]
+        columns = ["variant", "fault", 'every 0.007" below the 0.021"', "same-load pair (0 hp)"]
+        lines += table(columns, [_order_row(c) for c in checks])
     lines.append("")
     return "\n".join(lines)
 

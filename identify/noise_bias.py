@@ -75,17 +75,17 @@ def markdown(result: dict) -> str:
         "First-order errors (one Gauss-Newton step from the truth, `linearised_estimate`), % of"
         " the truth.",
         "",
-        "| # | fs kHz | SNR dB | width mm | d_r um | d_r mean | +- s.e. | d_r rms | width mean"
-        " | width rms |",
-        "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    columns = ["#", "fs kHz", "SNR dB", "width mm", "d_r um", "d_r mean", "+- s.e.", "d_r rms"]
+    rows = []
     for c in result["cases"]:
         d, w = _stats(c["depth_err_pct"]), _stats(c["width_err_pct"])
-        lines.append(
-            f"| {c['case']} | {c['fs'] / 1e3:g} | {c['snr_db']:g} | {c['width'] * 1e3:.3f}"
-            f" | {c['depth'] * 1e6:.2f} | {d['mean']:+.1f} | {d['standard_error']:.1f}"
-            f" | {d['rms']:.1f} | {w['mean']:+.2f} | {w['rms']:.2f} |"
+        case = [str(c["case"]), f"{c['fs'] / 1e3:g}", f"{c['snr_db']:g}", f"{c['width'] * 1e3:.3f}"]
+        errors = [f"{d['mean']:+.1f}", f"{d['standard_error']:.1f}", f"{d['rms']:.1f}"]
+        rows.append(
+            [*case, f"{c['depth'] * 1e6:.2f}", *errors, f"{w['mean']:+.2f}", f"{w['rms']:.2f}"]
         )
+    lines += _study.table([*columns, "width mean", "width rms"], rows)
     t = result["summary"]
     lines += [
         "",

@@ -156,6 +156,23 @@ def _window(sim_duration) -> str:
     return f"{sim_duration:g} s"
 
 
+COLUMNS = ["#", "fs kHz", "SNR dB", "rpm", "width mm: true", "estimate +- std", "err %"]
+COLUMNS += ["d_r um: true", "estimate +- std", "err %", "converged", "iters", "loss", "s"]
+
+
+def _row(r: dict) -> list[str]:
+    """One case's cells of the table (`COLUMNS`)."""
+    truth = [str(r["case"]), f"{r['fs'] / 1e3:g}", _snr(r["snr_db"]), f"{r['rpm']:.1f}"]
+    width, depth = f"{r['width'] * 1e3:.3f}", f"{r['depth'] * 1e6:.2f}"
+    if "error" in r:
+        return [*truth, width, f"failed: {r['error'][:60]}", "", depth]
+    width_fit = [f"{r['width_est'] * 1e3:.3f} +- {r['width_std'] * 1e3:.3f}"]
+    depth_fit = [f"{r['depth_est'] * 1e6:.2f} +- {r['depth_std'] * 1e6:.2f}"]
+    fit = ["yes" if r["converged"] else "NO", str(r["iterations"]), f"{r['loss']:.3g}"]
+    return [*truth, width, *width_fit, f"{r['width_err_pct']:+.1f}", depth, *depth_fit,
+            f"{r['depth_err_pct']:+.1f}", *fit, f"{r['seconds']:.0f}"]  # fmt: skip
+
+
 def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> str:
     lines = [
         f"# Synthetic recovery ({settings['fault']} race)",
@@ -174,25 +191,8 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
             else "with compiled code reused from earlier cases of the same shape (`--warm`)."
         ),
         "",
-        "| # | fs kHz | SNR dB | rpm | width mm: true | estimate +- std | err % "
-        "| d_r um: true | estimate +- std | err % | converged | iters | loss | s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        *_study.table(COLUMNS, [_row(r) for r in results]),
     ]
-    for r in results:
-        head = (
-            f"| {r['case']} | {r['fs'] / 1e3:g} | {_snr(r['snr_db'])} | {r['rpm']:.1f} "
-            f"| {r['width'] * 1e3:.3f} "
-        )
-        if "error" in r:
-            lines.append(head + f"| failed: {r['error'][:60]} | | {r['depth'] * 1e6:.2f} |||||||")
-            continue
-        lines.append(
-            head + f"| {r['width_est'] * 1e3:.3f} +- {r['width_std'] * 1e3:.3f} "
-            f"| {r['width_err_pct']:+.1f} | {r['depth'] * 1e6:.2f} "
-            f"| {r['depth_est'] * 1e6:.2f} +- {r['depth_std'] * 1e6:.2f} "
-            f"| {r['depth_err_pct']:+.1f} | {'yes' if r['converged'] else 'NO'} "
-            f"| {r['iterations']} | {r['loss']:.3g} | {r['seconds']:.0f} |"
-        )
     s = summary
     lines += [
         "",

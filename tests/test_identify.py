@@ -13,11 +13,16 @@ import pytest
 import bearing_jax as bj
 from bearing_jax.cli import main
 from bearing_jax.identify import (
+    FIT_MODELS,
+    Adam,
     Bounds,
     FeatureSpec,
+    FitModel,
     Identification,
     IdentifyOptions,
+    LevenbergMarquardt,
     LossWeights,
+    choose_fit_model,
     expected_features,
     features,
     identify,
@@ -30,8 +35,8 @@ from bearing_jax.identify.features import (
     recording_features,
     segment_starts,
 )
-from bearing_jax.identify.uncertainty import laplace_std
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
+from bearing_jax.identify.uncertainty import laplace_std
 
 FS, RPM = 12_000.0, 1750.0
 G = bj.bearing("6205")
@@ -138,6 +143,49 @@ def test_laplace_std_reports_an_undetermined_parameter_as_inf():
     dp = np.sqrt(lo * hi) * np.log(hi / lo) * 0.25  # at u = 0: sigmoid 1/2
     expected = np.sqrt(np.linalg.inv(J.T @ J)[0, 0] * s2) * dp
     assert width_std == pytest.approx(expected, rel=1e-9) and np.isfinite(depth_std)
+
+
+def test_fit_methods_by_name_and_levenberg_marquardt_damping():
+    assert IdentifyOptions().method == LevenbergMarquardt()
+    assert IdentifyOptions(method="adam").method == Adam()
+    assert IdentifyOptions(method=Adam(learning_rate=0.05)).method.learning_rate == 0.05
+    with pytest.raises(ValueError, match="method"):
+        IdentifyOptions(method="newton")
+    # A rejected trial raises the damping (a shorter, more gradient-like step), a kept one
+    # lowers it to a floor; past `max_damping` the fit gives up.
+    lm = LevenbergMarquardt(initial_damping=1e-2, increase=4.0, decrease=3.0, max_damping=1.0)
+    assert lm.rejected(lm.init()) == (pytest.approx(4e-2), False)
+    assert lm.rejected(0.5)[1] is True
+    assert lm.accepted(lm.min_damping) == lm.min_damping
+    assert lm.keeps(1.0, 2.0) and not lm.keeps(2.0, 2.0) and Adam().keeps(2.0, 1.0)
+    # Undamped, the LM direction is the Gauss-Newton step.
+    J, r = np.array([[2.0, 0.0], [0.0, 4.0], [1.0, 1.0]]), np.array([1.0, 2.0, 3.0])
+    step = LevenbergMarquardt(regularisation=0.0).direction(J, r, 0.0)
+    np.testing.assert_allclose(step, np.linalg.lstsq(J, r, rcond=None)[0], rtol=1e-12)
+
+
+def test_fit_models_the_cli_names():
+    # The rig model: ball profile, the housing resonator at Resonator()'s 3.5 kHz, the
+    # interval prior; the simulator model: the paper's flat defect and nothing else.
+    rig, simulator = FIT_MODELS["rig"], FIT_MODELS["simulator"]
+    assert (rig.profile, rig.interval_prior) == ("ball", True)
+    assert rig.params == bj.ModelParameters(resonator=bj.Resonator())
+    assert float(rig.resonator.frequency_hz) == 3500.0
+    assert simulator == FitModel() and simulator.resonator is None
+    options = rig.options(n_starts=2, max_iterations=4)
+    assert (options.profile, options.interval_prior, options.n_starts) == ("ball", True, 2)
+    assert rig.options(profile="flat").profile == "flat"
+    assert choose_fit_model("auto", catalog_record=True) == ("rig", rig)
+    assert choose_fit_model("auto", catalog_record=False) == ("simulator", simulator)
+    assert choose_fit_model("rig", catalog_record=False) == ("rig", rig)
+    with pytest.raises(ValueError, match="model"):
+        choose_fit_model("paper", catalog_record=False)
+    assert rig.description() == "ball profile, 3.5 kHz housing resonator, entry-exit interval prior"
+
+
+def test_linearised_estimate_takes_identify_settings_only(recording):
+    with pytest.raises(TypeError, match="starts"):
+        linearised_estimate(recording, FS, RPM, fault="outer", width=3e-4, depth=2e-6, starts=3)
 
 
 def test_closed_form_noise_level(recording, model_features):
@@ -350,28 +398,29 @@ def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
 
 def test_cli_identify_sizes_real_cwru_inner_race_records_in_order(cwru_dir, capsys):
     # A CWRU catalog record is fitted with the rig model (ball profile, 3.5 kHz resonator,
-    # entry-exit interval prior). Measured: 209 (0.021" = 0.533 mm) 0.536 mm; 105 (0.007" =
-    # 0.178 mm, 12 kHz, where the interval is unresolved and the rig's transfer path decides
-    # the width) comes out too wide, but below 209.
+    # entry-exit interval prior). The fit converges, and says that the model misses the rig's
+    # spectra (a loss in the thousands); the width of 209 (0.021" = 0.533 mm), whose interval
+    # 12 kHz resolves, lands near the nominal size; 105 (0.007" = 0.178 mm, unresolved at
+    # 12 kHz, so the rig's transfer path decides the width) comes out too wide, but below 209.
     widths = {}
     for record in (105, 209):
         code = main(["identify", str(cwru_dir / f"{record}.mat"), "--fault", "inner", "--json"])
         out, err = capsys.readouterr()
-        assert code in (0, 1) and "rig model" in err
-        widths[record] = json.loads(out)["width_mm"]
-        if record == 209:
-            assert code == 0 and abs(widths[209] / 0.5334 - 1) < 0.3
-    assert widths[105] < widths[209]
+        fit = json.loads(out)
+        assert code == 0 and fit["converged"] is True and "rig model" in err
+        assert fit["loss"] > 10 and "does not reproduce" in err
+        assert np.isfinite(fit["width_std_mm"]) and fit["width_std_mm"] > 0
+        widths[record] = fit["width_mm"]
+    assert abs(widths[209] / 0.5334 - 1) < 0.3
+    assert 0.1778 < widths[105] < widths[209]
 
 
 def test_inner_race_window_matches_at_the_truth_in_whole_or_fractional_turns():
     # The inner race's impacts are modulated once per shaft turn, so a window's features could
-    # depend on the shaft phase it starts at unless it spans whole turns. Read with a raw-line
-    # search of +-0.2 % of the highest harmonic (+-30 Hz here, which took in the +-fr
-    # sidebands), this noise-free 48 kHz recording (synthetic case 11) matched the model at
-    # the truth less well in 0.5 s windows (14.24 turns, loss 0.013) than in 14 turns
-    # (0.0034). Read within two bins of the located fault frequency, both match (measured
-    # 0.0054 and 0.0058).
+    # depend on the shaft phase it starts at unless it spans whole turns. With every raw line
+    # read within two bins of the located fault frequency (a wider search takes in the +-fr
+    # sidebands), this noise-free 48 kHz recording matches the model at the truth in 0.5 s
+    # windows (14.24 turns) as in the default 14 turns.
     fs, rpm, width, depth = 48_000.0, 1708.83, 0.3847e-3, 5.356e-6
     x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
     at_truth = dict(start=(width, depth), n_starts=1, max_iterations=0)
@@ -407,11 +456,9 @@ def test_inner_race_window_resolves_the_sidebands_of_a_6203():
 def test_inner_race_raw_lines_read_as_the_model_window_reads_them(monkeypatch):
     # 2 BPFI lies 2.2 Hz from 3 BPFO (the healthy bearing's varying compliance), inside the
     # main lobe of the 15-turn window, which reads the two lines' sum at a relative phase the
-    # recording's windows do not share with the model's (measured: 15 % above the model at
-    # the truth of this noise-free 48 kHz recording, synthetic case 5). That harmonic is left
-    # out; every other raw line, read from the windows or from the whole recording, matches
-    # the model's within 1 % (read within +-0.2 % of the highest harmonic instead of two
-    # bins, the whole recording's lines had come out 5-16 % low at many harmonics).
+    # recording's windows do not share with the model's (above the model at the truth of this
+    # noise-free 48 kHz recording). That harmonic is left out; every other raw line, read from
+    # the windows or from the whole recording, matches the model's within 1.5 %.
     fs, rpm, width, depth = 48_000.0, 1760.4087, 0.27204e-3, 3.83997e-6
     x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
     options = IdentifyOptions(start=(width, depth), n_starts=1, max_iterations=0)

@@ -410,16 +410,12 @@ def recording_features(
         jnp.sum(jnp.where(resolved, intervals, 0.0)) / jnp.maximum(jnp.sum(resolved), 1),
         jnp.nan,
     )
-    return Features(
-        bands=bands,
-        raw_lines=raw,
-        envelope_lines=env,
-        bands_sigma=bands_sigma,
-        raw_lines_sigma=raw_sigma,
-        envelope_lines_sigma=env_sigma,
-        envelope_kurtosis=jnp.mean(per_window.envelope_kurtosis),
-        impact_interval_s=interval,
+    kurtosis = jnp.mean(per_window.envelope_kurtosis)
+    fitted = dict(bands=bands, raw_lines=raw, envelope_lines=env)
+    sigmas = dict(
+        bands_sigma=bands_sigma, raw_lines_sigma=raw_sigma, envelope_lines_sigma=env_sigma
     )
+    return Features(**fitted, **sigmas, envelope_kurtosis=kurtosis, impact_interval_s=interval)
 
 
 # For noise of Rayleigh-distributed bin amplitudes, E|noise|^2 = 2 / (2 ln 2) median^2.

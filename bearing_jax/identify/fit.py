@@ -42,14 +42,14 @@ from .problem import Evaluator
 from .result import Identification
 from .uncertainty import at_bound, laplace_std
 
-# The extra starts follow a golden-ratio (Kronecker) sequence in the box's log scale, which
-# spreads any number of them evenly: the fraction of the box's second axis of start k.
+# Extra start k of n sits at (k + 1/2) / n of the box's log width range and at k START_GOLDEN
+# mod 1 of its log depth range (a golden-ratio sequence: any number of starts spreads evenly),
 START_GOLDEN = 0.618
-# They cover the middle 80 % of the box (START_SPAN from START_OFFSET), away from its edges,
-# where the sigmoid parameterisation is flat,
+# scaled into the middle 80 % of the box (from START_OFFSET on), away from the edges, where the
+# sigmoid parameterisation is flat,
 START_SPAN = 0.8
 START_OFFSET = 0.1
-# each moved by up to 2 % of the box (seeded) and kept within 5-95 % of it.
+# then moved by up to 2 % of the box (seeded) and kept within 5-95 % of it.
 START_JITTER = 0.02
 START_LIMITS = (0.05, 0.95)
 START_SEED = 0
