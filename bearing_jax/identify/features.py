@@ -45,11 +45,16 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from .. import signal as sig
-from ..geometry import BearingGeometry, fault_frequencies
+from ..defects import InnerRaceDefect, NoDefect, OuterRaceDefect, defect_type
+from ..geometry import BearingGeometry
 
-FITTED_FAULTS = ("outer", "inner")
-# Entry-exit intervals of CWRU-size pits are 0.1-0.35 ms at ~1750 rpm (physics.md): below
-# 24 kHz they span fewer than ~3 samples and the read-out is meaningless.
+FITTED_DEFECTS = (OuterRaceDefect, InnerRaceDefect)
+"""The defect types `identify` fits: the race defects."""
+FITTED_FAULTS = tuple(kind.fault for kind in FITTED_DEFECTS)
+"""Their fault names: "outer", "inner"."""
+# Entry-exit intervals of CWRU-size pits are 0.1-0.35 ms at ~1750 rpm (the pit's width over
+# the contact point's rolling speed, `interval.rolling_speed`): below 24 kHz they span fewer
+# than ~3 samples and the read-out is meaningless.
 MIN_INTERVAL_FS = 24_000.0
 MAX_INTERVAL_S = 1.5e-3
 MAX_RAW_LINES = 96
@@ -60,9 +65,10 @@ COMPLIANCE_HARMONICS = 12
 # Relative error of one window's read of a raw line below which `recording_features` keeps
 # the line's average over the windows instead of reading it from the whole recording.
 # Per window, not of the mean: the mean's error shrinks with the recording's length, and
-# judged by it a longer recording would hand ever weaker lines to the per-window read
-# (measured: 16 s of an inner-race recording at 48 kHz then fitted d_r 16-29 % low in
-# the noisy cases). 0.3 keeps 4 s recordings read as the mean's 10 % did (0.1 sqrt(8)).
+# judged by it a longer recording would hand ever weaker lines to the per-window read, whose
+# floor-corrected height is biased for a weak line (16 s inner-race recordings at 48 kHz then
+# fit d_r 16-29 % low under noise). 0.3 is a 10 % error of the mean of a 4 s recording's
+# eight independent 0.5 s windows (0.1 sqrt(8)).
 CLEAR_LINE_ERROR = 0.3
 # How far (in noise deviations) a comb of raw lines must stand out for `line_frequency_scale`
 # to move the fault frequency.
@@ -120,7 +126,7 @@ class FeatureSpec(eqx.Module):
         their count rounded down to a multiple of 8 so that nearby speeds share a shape (and
         the compiled fit); with the feature window's length `window_s`, less the harmonics
         it blends (`blended_harmonics`)."""
-        f0 = float(fault_frequency(geometry, rpm, fault))
+        f0 = float(defect_type(fault).fault_frequency(geometry, rpm))
         n_below = math.floor(0.45 * fs / f0)
         n_raw = int(min(MAX_RAW_LINES, max(3, n_below - n_below % 8 if n_below >= 8 else n_below)))
         if window_s is not None and "blended_raw_lines" not in kwargs:
@@ -161,12 +167,6 @@ class Features(eqx.Module):
         return self.bands_sigma, self.raw_lines_sigma, self.envelope_lines_sigma
 
 
-def fault_frequency(geometry: BearingGeometry, rpm: ArrayLike, fault: str) -> Array:
-    """Characteristic frequency (Hz) of an outer- or inner-race fault."""
-    f = fault_frequencies(geometry, rpm)
-    return f.bpfo if fault == "outer" else f.bpfi
-
-
 def blended_harmonics(
     geometry: BearingGeometry, rpm: float, fault: str, n: int, window_s: float
 ) -> tuple[int, ...]:
@@ -183,10 +183,11 @@ def blended_harmonics(
     windows; the other harmonics agree within 1 %. (Such a line pulled 4 s, 12 kHz fits of
     small defects 9-14 % high in d_r.)
     """
-    if fault != "inner":
+    kind = defect_type(fault)
+    if kind.family == NoDefect.family:  # the fault's own lines are the compliance's
         return ()
-    f = fault_frequencies(geometry, rpm)
-    bpfi, bpfo = float(f.bpfi), float(f.bpfo)
+    bpfi = float(kind.fault_frequency(geometry, rpm))
+    bpfo = float(NoDefect.fault_frequency(geometry, rpm))
     k = np.arange(1, n + 1)
     partners = np.arange(1, COMPLIANCE_HARMONICS + 1) * bpfo
     gap = np.min(np.abs(k[:, None] * bpfi - partners[None, :]), axis=1)
@@ -207,7 +208,7 @@ def sideband_resolving_turns(geometry: BearingGeometry) -> int:
     loss was 6.4 (1797 rpm) and 8.5 (1730 rpm) with the 15 turns closest to 0.5 s, 0.017
     and 0.018 with 38. The 6205 (5.415 fr) and the paper's bearing (5.423 fr) need 5.
     """
-    ratio = float(fault_frequencies(geometry, 60.0).bpfi)  # BPFI / fr: at 1 rev/s
+    ratio = float(InnerRaceDefect.fault_frequency(geometry, 60.0))  # BPFI / fr: at 1 rev/s
     gap = abs(ratio - round(ratio))
     return math.ceil(2.0 / max(gap, 1e-3))
 
@@ -260,8 +261,9 @@ def features(
     x = jnp.asarray(x)
     x = x - jnp.mean(x)
     n = x.shape[-1]
-    f0 = fault_frequency(geometry, rpm, spec.fault)
-    fr = jnp.asarray(rpm) / 60.0
+    kind = defect_type(spec.fault)
+    f0 = kind.fault_frequency(geometry, rpm)
+    side_hz = kind.sideband_frequency(geometry, rpm)  # fr for the inner race, else None
 
     bands, bands_sigma = band_powers(x, fs, spec.band_edges(fs))
 
@@ -281,9 +283,9 @@ def features(
 
     ses_freqs, ses = sig.squared_envelope_spectrum(x, fs, window="hann")
     env = [_height(sig.harmonics(ses_freqs, ses, f0, n=spec.n_envelope_lines, window="hann"))]
-    if spec.fault == "inner":
+    if side_hz is not None:
         for k in range(1, spec.n_sideband_harmonics + 1):
-            side = sig.sidebands(ses_freqs, ses, k * f0, fr, orders=(1,), window="hann")
+            side = sig.sidebands(ses_freqs, ses, k * f0, side_hz, orders=(1,), window="hann")
             env.append(_height(side))
 
     envelope = sig.envelope(x)
@@ -370,12 +372,9 @@ def recording_features(
     (measured: the BPFO line of a 4 s recording and of a 0.2 s simulation agree to 0.2 %),
     while the noise per bin falls with it, so the weak low harmonics that carry d_r stand
     sqrt(n / segment) times higher above sensor noise than in the averaged windows. Lines the
-    windows measure clearly keep the windows' average. (That rule was made when every line
-    was searched within +-0.2 % of the highest harmonic: the whole recording then read many
-    inner-race lines 5-16 % below the model window's, since the search took in neighbours
-    that a window blends. Read within two bins, the two reads of a noise-free recording
-    agree to 1 %.) A recording whose speed wanders smears the lines: pass False to average
-    them all.
+    windows measure clearly keep the windows' average (read within two bins, the two reads of
+    a noise-free recording agree to 1 %). A recording whose speed wanders smears the lines:
+    pass False to average them all.
 
     Every feature is read at the recording's own fault frequency: `line_frequency_scale`
     times the nominal one at `rpm`.
@@ -383,7 +382,7 @@ def recording_features(
     x = jnp.asarray(x)
     n = x.shape[-1]
     # The recording's own fault frequency (all kinematic lines scale with the speed).
-    f0 = fault_frequency(geometry, rpm, spec.fault)
+    f0 = defect_type(spec.fault).fault_frequency(geometry, rpm)
     rpm = rpm * line_frequency_scale(x, fs, f0, spec)
     starts = segment_starts(n, segment)
     windows = x[jnp.asarray(starts)[:, None] + jnp.arange(segment)[None, :]]
@@ -411,16 +410,12 @@ def recording_features(
         jnp.sum(jnp.where(resolved, intervals, 0.0)) / jnp.maximum(jnp.sum(resolved), 1),
         jnp.nan,
     )
-    return Features(
-        bands=bands,
-        raw_lines=raw,
-        envelope_lines=env,
-        bands_sigma=bands_sigma,
-        raw_lines_sigma=raw_sigma,
-        envelope_lines_sigma=env_sigma,
-        envelope_kurtosis=jnp.mean(per_window.envelope_kurtosis),
-        impact_interval_s=interval,
+    kurtosis = jnp.mean(per_window.envelope_kurtosis)
+    fitted = dict(bands=bands, raw_lines=raw, envelope_lines=env)
+    sigmas = dict(
+        bands_sigma=bands_sigma, raw_lines_sigma=raw_sigma, envelope_lines_sigma=env_sigma
     )
+    return Features(**fitted, **sigmas, envelope_kurtosis=kurtosis, impact_interval_s=interval)
 
 
 # For noise of Rayleigh-distributed bin amplitudes, E|noise|^2 = 2 / (2 ln 2) median^2.
