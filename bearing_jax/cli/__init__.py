@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 
+import jax
+
 from . import demo, diagnose, frequencies, identify, simulate, sweep
 from ._common import PROG, run_guarded
 
@@ -41,4 +43,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: --help / --version (0) or a usage error (2)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-    return run_guarded(args.func, args)
+    # The whole command computes in float64, the library's documented accuracy; scoped, so a
+    # caller's own JAX setting (main() called from Python) is restored.
+    with jax.enable_x64(True):
+        return run_guarded(args.func, args)

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .._precision import float64_by_default
 from ..geometry import BearingGeometry
 from ..model import ModelParameters
 from .features import FeatureSpec
@@ -59,6 +60,7 @@ SLOW_STEP_FACTOR = 10
 _TINY = 1e-300
 
 
+@float64_by_default
 def identify(
     signal,
     fs: float,
@@ -158,6 +160,7 @@ def _minimise(evaluator: Evaluator, u: np.ndarray, options: IdentifyOptions, pro
     return u, ev, history, converged
 
 
+@float64_by_default
 def linearised_estimate(
     signal, fs: float, rpm: float, *, fault: str, width: float, depth: float, **settings
 ) -> DefectEstimate:
