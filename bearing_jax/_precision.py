@@ -26,9 +26,14 @@ def traced(tree) -> bool:
     return any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(tree))
 
 
-def float64_by_default(fn: F) -> F:
+def float64_by_default(fn: F | None = None, *, strict: bool = True) -> F:
     """Run `fn` in float64: as it is when x64 is on or a `dtype=` other than float64 is
-    passed; else inside `jax.enable_x64(True)`, or a ValueError if its inputs are traced."""
+    passed; else inside `jax.enable_x64(True)`. With traced inputs (x64 off) it cannot
+    switch: a ValueError if `strict`, else `fn` runs at the inputs' precision (for functions
+    whose output follows their input's dtype). Use as `@float64_by_default` or
+    `@float64_by_default(strict=False)`."""
+    if fn is None:
+        return functools.partial(float64_by_default, strict=strict)
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -36,6 +41,8 @@ def float64_by_default(fn: F) -> F:
         if jax.config.jax_enable_x64 or (dtype is not None and jnp.dtype(dtype) != jnp.float64):
             return fn(*args, **kwargs)
         if traced((args, kwargs)):
+            if not strict:
+                return fn(*args, **kwargs)
             alternative = ", or pass dtype=jnp.float32" if "dtype" in _parameters(fn) else ""
             raise ValueError(
                 f"{fn.__name__} computes in float64 by default, which needs JAX's x64 mode; "

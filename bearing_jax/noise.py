@@ -14,6 +14,8 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._precision import float64_by_default
+
 
 def _concrete(x) -> np.ndarray | None:
     if isinstance(x, jax.core.Tracer):
@@ -27,6 +29,7 @@ def _safe_sqrt(s: Array) -> Array:
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, s, 1.0)), 0.0)
 
 
+@float64_by_default(strict=False)
 def add_sensor_noise(
     signal: ArrayLike,
     *,

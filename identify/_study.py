@@ -16,6 +16,10 @@ from pathlib import Path
 
 import jax
 
+# The studies run their own JAX code (noise, features, checks) beside the library's calls:
+# all in float64, as the library computes by default.
+jax.config.update("jax_enable_x64", True)
+
 README = Path(__file__).resolve().parent / "README.md"
 # The synthetic studies' defaults: recordings of 4 s, the draw of cases seeded with 2024.
 DEFAULT_DURATION = 4.0
