@@ -1,9 +1,11 @@
 """Value checks that hold both eagerly and under jit.
 
 A concrete value that breaks a rule raises ValueError at once, naming the parameter. A traced
-value (under the caller's `jax.jit`, `grad` or `vmap`) cannot be inspected while tracing, so
-it passes through `eqx.error_if`, which raises the same message when the compiled program
-runs. Either way a bad value never reaches the solver silently.
+value (under the caller's `jax.jit`, `grad` or `vmap`) cannot be inspected while tracing: its
+condition is collected, and `raise_if` threads it onto the result with `eqx.error_if`, which
+raises the same message when the compiled program runs. The checks sit on the result, not on
+the inputs, so they leave the computation itself (and its derivatives) exactly as it was.
+Either way a bad value never passes silently.
 """
 
 from __future__ import annotations
@@ -38,19 +40,34 @@ def _traced(x) -> bool:
     return isinstance(x, jax.core.Tracer)
 
 
-def check(name: str, value, rule: Rule, *, unit: str = ""):
-    """`value`, checked against `rule`: a ValueError for a concrete value that breaks it (the
-    first bad entry of an array is named, in `unit`), else `value`, wrapped in
-    `eqx.error_if` if traced."""
+Pending = list[tuple[jax.Array, str]]
+"""Conditions of traced values (True where a rule is broken) with their messages."""
+
+
+def check(name: str, value, rule: Rule, pending: Pending | None, *, unit: str = "") -> None:
+    """Check `value` against `rule`: a ValueError for a concrete value that breaks it (the
+    first bad entry of an array is named, in `unit`); a traced one's condition is appended to
+    `pending` (skipped where `pending` is None)."""
     message = f"{name} must be {rule.text}"
     if _traced(value):
-        return eqx.error_if(value, ~jnp.all(rule.holds(value, jnp)), message)
+        if pending is not None:
+            pending.append((~jnp.all(rule.holds(value, jnp)), message))
+        return
     arr = np.asarray(value, dtype=float)
     holds = rule.holds(arr, np)
     if _traced(holds):  # a concrete value against a traced bound
-        return eqx.error_if(value, ~jnp.all(holds), message)
+        if pending is not None:
+            pending.append((~jnp.all(holds), message))
+        return
     bad = ~np.asarray(holds, dtype=bool)
     if np.any(bad):
         shown = float(arr.ravel()[np.flatnonzero(bad.ravel())[0]]) if arr.ndim else float(arr)
         raise ValueError(f"{message}, got {shown!r}{' ' + unit if unit else ''}")
-    return value
+
+
+def raise_if(result, pending: Pending):
+    """`result` (a pytree with arrays) carrying the `pending` conditions: each raises its
+    message at run time where it holds."""
+    for broken, message in pending:
+        result = eqx.error_if(result, broken, message)
+    return result

@@ -8,13 +8,12 @@ from __future__ import annotations
 import math
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from ._checks import NON_NEGATIVE, POSITIVE, Rule, check
+from ._checks import NON_NEGATIVE, POSITIVE, Pending, Rule, check
 
 
 class Resonator(eqx.Module):
@@ -37,7 +36,7 @@ class Resonator(eqx.Module):
     mass: ArrayLike = 1.0
 
     def __check_init__(self):
-        _check_fields(self, _RESONATOR_RULES, concrete_only=True)
+        _check_fields(self, _RESONATOR_RULES, None)
 
     @property
     def stiffness(self) -> Array:
@@ -124,16 +123,14 @@ class ModelParameters(eqx.Module):
     slip: Slip | None = None
 
     def __check_init__(self):
-        _check_fields(self, _PARAMETER_RULES, concrete_only=True)
+        _check_fields(self, _PARAMETER_RULES, None)
 
-    def checked(self) -> ModelParameters:
-        """These parameters with every field checked against its rule: a ValueError for a
-        concrete value out of range, `eqx.error_if` on a traced one (raised at run time)."""
-        params = _check_fields(self, _PARAMETER_RULES, concrete_only=False)
+    def check(self, pending: Pending) -> None:
+        """Check every field against its rule: a ValueError for a concrete value out of
+        range; a traced one's condition goes to `pending` (see `_checks.raise_if`)."""
+        _check_fields(self, _PARAMETER_RULES, pending)
         if self.resonator is not None:
-            resonator = _check_fields(self.resonator, _RESONATOR_RULES, concrete_only=False)
-            params = eqx.tree_at(lambda p: p.resonator, params, resonator)
-        return params
+            _check_fields(self.resonator, _RESONATOR_RULES, pending)
 
 
 _PARAMETER_RULES: dict[str, Rule] = {
@@ -157,14 +154,10 @@ _RESONATOR_RULES: dict[str, Rule] = {
 }
 
 
-def _check_fields(module: eqx.Module, rules: dict[str, Rule], *, concrete_only: bool):
-    """`module` with the fields named in `rules` checked (`_checks.check`); None fields are
-    skipped, and traced ones too if `concrete_only` (`__check_init__` cannot replace them)."""
+def _check_fields(module: eqx.Module, rules: dict[str, Rule], pending: Pending | None) -> None:
+    """Check the fields of `module` named in `rules` (`_checks.check`); None fields are
+    skipped, and traced ones too where `pending` is None (`__check_init__`)."""
     for name, rule in rules.items():
         value = getattr(module, name)
-        if value is None or (concrete_only and isinstance(value, jax.core.Tracer)):
-            continue
-        checked = check(name, value, rule)
-        if checked is not value:
-            module = eqx.tree_at(lambda m, name=name: getattr(m, name), module, checked)
-    return module
+        if value is not None:
+            check(name, value, rule, pending)

@@ -16,7 +16,7 @@ import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
-from ._checks import NON_NEGATIVE, POSITIVE, Rule, at_most, check
+from ._checks import NON_NEGATIVE, POSITIVE, Pending, Rule, at_most, check, raise_if
 from ._precision import float64_by_default, traced
 from ._progress import reporting
 from .antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH, decimate
@@ -149,6 +149,7 @@ def simulate(
     throw: bool = True,
     progress: Callable[[float], None] | None = None,
     max_steps: int | None = DEFAULT_MAX_STEPS,
+    checks: bool = True,
 ) -> Simulation:
     """Simulate the bearing's vibration, for one configuration or a batch of them.
 
@@ -178,6 +179,11 @@ def simulate(
             equinox's runtime error with the same message); else check `finite`.
         progress: called with the fraction done (0..1), from inside the compiled loop.
         max_steps: the most RK4 steps per configuration a run may take (None: no limit).
+        checks: check traced inputs (under the caller's jit, grad or vmap) at run time with
+            `eqx.error_if`. Concrete inputs are always checked. A caller that keeps its
+            traced values in range by construction (`identify`'s search box, `sweep`'s
+            checked grid) turns this off, so that its compiled program is exactly the
+            unchecked one.
 
     Raises:
         ValueError: an argument out of range, a run above `max_steps` steps, or one whose
@@ -188,7 +194,7 @@ def simulate(
         A `Simulation`.
     """
     solver = as_solver(solver)
-    model, dt, grid = _prepare(
+    model, dt, grid, pending = _prepare(
         defect,
         rpm,
         duration,
@@ -202,14 +208,17 @@ def simulate(
         dtype,
     )
     _check_size(model, grid, max_steps)
-    # Called eagerly, a non-finite run raises SimulationError here; traced (under the
-    # caller's jit, grad or vmap) the check travels inside the computation (eqx.error_if).
-    eager = not traced((model, dt))
     with reporting(progress, grid.n_internal) as meter:
-        sim = _simulate(model, dt, grid, solver, throw and not eager, meter)
-    if throw and eager and not bool(np.all(np.asarray(sim.finite))):
+        sim = _simulate(model, dt, grid, solver, meter)
+    # Called eagerly, a non-finite run raises SimulationError here; traced (under the
+    # caller's jit, grad or vmap) the checks travel with the result (eqx.error_if), the
+    # inputs' first, so a bad input is named before the non-finite state it causes.
+    if throw and not traced((model, dt)) and not bool(np.all(np.asarray(sim.finite))):
         raise SimulationError(NOT_FINITE)
-    return sim
+    pending = pending if checks else []
+    if throw:
+        pending = [*pending, (~jnp.all(sim.finite), NOT_FINITE)]
+    return raise_if(sim, pending)
 
 
 class _Grid(NamedTuple):
@@ -239,7 +248,7 @@ def _prepare(
     dtype,
 ):
     """Checked arguments of `simulate`: the model (float leaves as `dtype` arrays), the step
-    dt (s) and the run's static `_Grid`."""
+    dt (s), the run's static `_Grid`, and the pending checks of traced values."""
     geometry = bearing(bearing_name)
     defect = NoDefect() if defect is None else defect
     dtype = jnp.result_type(float) if dtype is None else jnp.dtype(dtype)
@@ -283,13 +292,14 @@ def _prepare(
     first = max(guard + 1, math.ceil(settle * fs * oversample))
     n_internal = first + oversample * (n_out - 1) + guard + 1
 
-    model = _checked_model(BearingModel.build(defect, rpm, geometry, params))
+    model = BearingModel.build(defect, rpm, geometry, params)
+    pending = _check_model(model)
     _batch_size(model)
     # Every physical float becomes an array, so it is traced: no recompilation when a width,
     # depth or speed changes.
     model = jax.tree.map(lambda x: jnp.asarray(x, dtype) if _is_float(x) else x, model)
     grid = _Grid(n_sub, n_internal, n_out, first, oversample, float(fs))
-    return model, jnp.asarray(dt, dtype), grid
+    return model, jnp.asarray(dt, dtype), grid, pending
 
 
 def _check_size(model: BearingModel, grid: _Grid, max_steps: int | None) -> None:
@@ -335,31 +345,26 @@ def _batch_size(model: BearingModel) -> int | None:
     return next(iter(shapes))[0]
 
 
-def _checked_model(model: BearingModel) -> BearingModel:
-    """`model` with its physics checked (`_checks.check`): a ValueError now for a concrete
-    value out of range, an `eqx.error_if` for a traced one (the same message at run time)."""
+def _check_model(model: BearingModel) -> Pending:
+    """Check the model's physics (`_checks.check`): a ValueError now for a concrete value out
+    of range; the conditions of traced ones, for `_checks.raise_if` on the result."""
     g, defect, p = model.geometry, model.defect, model.params
+    pending: Pending = []
     if not isinstance(defect, NoDefect):
-        radius = float(defect.race_radius(g))
-        spacing = g.ball_spacing * radius
+        spacing = g.ball_spacing * float(defect.race_radius(g))
         narrower = Rule(
             lambda x, xp: x < spacing,
             f"narrower than the ball spacing on its race ({spacing * 1e3:.3g} mm for the "
             f"{g.name}: two balls would sit in it at once)",
         )
-        width = check("defect width", defect.width, POSITIVE, unit="m")
-        width = check("defect width", width, narrower, unit="m")
         ball = float(g.ball_radius)
         reachable = at_most(ball, f"at most the ball radius ({ball * 1e3:.3g} mm)")
-        depth = check("defect depth", defect.depth, NON_NEGATIVE, unit="m")
-        depth = check("defect depth", depth, reachable, unit="m")
-        model = eqx.tree_at(lambda m: (m.defect.width, m.defect.depth), model, (width, depth))
-    model = eqx.tree_at(
-        lambda m: m.shaft_rate,
-        model,
-        check("rpm", model.shaft_rate, POSITIVE, unit="rad/s of shaft speed"),
-    )
-    model = eqx.tree_at(lambda m: m.params, model, p.checked())
+        for rule in (POSITIVE, narrower):
+            check("defect width", defect.width, rule, pending, unit="m")
+        for rule in (NON_NEGATIVE, reachable):
+            check("defect depth", defect.depth, rule, pending, unit="m")
+    check("rpm", model.shaft_rate, POSITIVE, pending)  # a concrete rpm is checked before
+    p.check(pending)
     with jax.ensure_compile_time_eval():  # the Hertz constant of a preset is concrete
         hertz = hertz_constant(g) if p.hertz is None else p.hertz
         limit = hertz * (MAX_CONTACT_DEFLECTION * g.ball_diameter) ** 1.5
@@ -372,12 +377,12 @@ def _checked_model(model: BearingModel) -> BearingModel:
         f"{MAX_CONTACT_DEFLECTION:.0%} of its diameter into the races, beyond Hertz contact "
         "theory)",
     )
-    load = check("load", model.params.load, heavy, unit="N")
-    return eqx.tree_at(lambda m: m.params.load, model, load)
+    check("load", p.load, heavy, pending, unit="N")
+    return pending
 
 
 @eqx.filter_jit
-def _simulate(model, dt, grid: _Grid, solver: AbstractSolver, throw, progress) -> Simulation:
+def _simulate(model, dt, grid: _Grid, solver: AbstractSolver, progress) -> Simulation:
     internal_dt = dt * grid.n_sub
     # t = 0 is the first output sample; the run starts `first` internal samples earlier, with
     # the angles set back to match, so outputs line up whatever fs and settle are.
@@ -397,7 +402,7 @@ def _simulate(model, dt, grid: _Grid, solver: AbstractSolver, throw, progress) -
         y0 = start(model.defect, model.shaft_rate)
         ys = solver.integrate(model, y0, dt, grid.n_internal, grid.n_sub, t0=t0, progress=progress)
         sim = outputs(y0, ys)
-        return _finish(sim, throw, grid, model.shaft_rate, dt)
+        return _finish(sim, grid, model.shaft_rate, dt)
     # One initial state per configuration, by vmap over the batched leaves (the defect's and
     # the speed's; a parameter array such as Slip's phases is shared even if it happens to
     # have B entries): the same code and bits as one configuration's.
@@ -407,7 +412,7 @@ def _simulate(model, dt, grid: _Grid, solver: AbstractSolver, throw, progress) -
     # Post-processing per configuration, as under vmap (FFT convolutions along time).
     sim = jax.vmap(outputs, in_axes=(0, 2))(y0, ys)
     shaft_rate = jnp.broadcast_to(model.shaft_rate, (batch,))
-    return _finish(sim, throw, grid, shaft_rate, jnp.broadcast_to(dt, (batch,)))
+    return _finish(sim, grid, shaft_rate, jnp.broadcast_to(dt, (batch,)))
 
 
 def _outputs(y0, ys, internal_dt, n, n_out, first, oversample) -> dict:
@@ -439,9 +444,7 @@ def _outputs(y0, ys, internal_dt, n, n_out, first, oversample) -> dict:
     }
 
 
-def _finish(sim: dict, throw, grid: _Grid, shaft_rate, dt) -> Simulation:
-    if throw:
-        sim["signal"] = eqx.error_if(sim["signal"], ~sim["finite"], NOT_FINITE)
+def _finish(sim: dict, grid: _Grid, shaft_rate, dt) -> Simulation:
     return Simulation(
         **sim,
         fs=grid.fs,

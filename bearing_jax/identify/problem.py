@@ -102,7 +102,8 @@ class Problem(eqx.Module):
         defect = defect_type(self.fault)(width=p.width, depth=p.depth, profile=self.profile)
         model = dict(bearing_name=self.geometry, params=self.params)
         timing = dict(duration=self.n_samples / self.fs, fs=self.fs, settle=self.settle)
-        solver = dict(step_deg=self.step_deg, step_rpm=self.step_rpm, throw=False)
+        # u maps into the search box, so the traced width, depth and speed are in range.
+        solver = dict(step_deg=self.step_deg, step_rpm=self.step_rpm, throw=False, checks=False)
         sim = simulate(defect, rpm=p.rpm, **model, **timing, **solver)
         return features(sim.signal[: self.n_samples], self.fs, p.rpm, self.geometry, self.spec)
 

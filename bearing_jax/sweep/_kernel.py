@@ -76,6 +76,7 @@ def chunk_function(
             params=params,
             dtype=dtype,
             throw=False,  # one bad configuration must not end the sweep: see `finite`
+            checks=False,  # the grid's values are checked before the sweep starts
         )
         return jax.vmap(reduce)(sim.signal, sim.finite, rpm)
 
