@@ -210,11 +210,14 @@ def simulate(
     _check_size(model, grid, max_steps)
     with reporting(progress, grid.n_internal) as meter:
         sim = _simulate(model, dt, grid, solver, meter)
-    # Called eagerly, a non-finite run raises SimulationError here; traced (under the
-    # caller's jit, grad or vmap) the checks travel with the result (eqx.error_if), the
-    # inputs' first, so a bad input is named before the non-finite state it causes.
-    if throw and not traced((model, dt)) and not bool(np.all(np.asarray(sim.finite))):
-        raise SimulationError(NOT_FINITE)
+    if not traced((model, dt)):
+        # Called eagerly: the inputs were checked as they came; a non-finite run raises here.
+        if throw and not bool(np.all(np.asarray(sim.finite))):
+            raise SimulationError(NOT_FINITE)
+        return sim
+    # Traced (under the caller's jit, grad or vmap): the checks travel with the result
+    # (eqx.error_if), the inputs' first, so a bad input is named before the non-finite state
+    # it causes.
     pending = pending if checks else []
     if throw:
         pending = [*pending, (~jnp.all(sim.finite), NOT_FINITE)]
