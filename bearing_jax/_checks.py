@@ -18,6 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._precision import traced
+
 
 class Rule(NamedTuple):
     """What a value must be: `holds(x, xp)` elementwise (`xp` is numpy or jax.numpy),
@@ -36,10 +38,6 @@ def at_most(limit: float, text: str) -> Rule:
     return Rule(lambda x, xp: xp.isfinite(x) & (x <= limit), text)
 
 
-def _traced(x) -> bool:
-    return isinstance(x, jax.core.Tracer)
-
-
 Pending = list[tuple[jax.Array, str]]
 """Conditions of traced values (True where a rule is broken) with their messages."""
 
@@ -49,13 +47,13 @@ def check(name: str, value, rule: Rule, pending: Pending | None, *, unit: str = 
     first bad entry of an array is named, in `unit`); a traced one's condition is appended to
     `pending` (skipped where `pending` is None)."""
     message = f"{name} must be {rule.text}"
-    if _traced(value):
+    if traced(value):
         if pending is not None:
             pending.append((~jnp.all(rule.holds(value, jnp)), message))
         return
     arr = np.asarray(value, dtype=float)
     holds = rule.holds(arr, np)
-    if _traced(holds):  # a concrete value against a traced bound
+    if traced(holds):  # a concrete value against a traced bound
         if pending is not None:
             pending.append((~jnp.all(holds), message))
         return

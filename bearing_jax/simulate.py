@@ -111,12 +111,7 @@ def _is_float(x) -> bool:
 def _check_positive(name: str, value) -> float | None:
     """`value` as a float if it is one concrete number (None if traced or an array); raises
     ValueError if it, or any entry of a concrete array, is not positive and finite."""
-    if not isinstance(value, jax.core.Tracer):
-        arr = np.asarray(value, dtype=float)
-        bad = ~(np.isfinite(arr) & (arr > 0))
-        if np.any(bad):
-            v = float(arr.ravel()[np.flatnonzero(bad)[0]])
-            raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    check(name, value, POSITIVE, None)
     return _concrete(value)
 
 
