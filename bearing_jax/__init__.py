@@ -24,6 +24,8 @@ from .geometry import BearingGeometry as BearingGeometry
 from .geometry import FaultFrequencies as FaultFrequencies
 from .geometry import bearing as bearing
 from .geometry import fault_frequencies as fault_frequencies
+from .geometry import geometry_from_dimensions as geometry_from_dimensions
+from .geometry import load_bearing_file as load_bearing_file
 from .model import BearingModel as BearingModel
 from .model import vector_field as vector_field
 from .noise import add_sensor_noise as add_sensor_noise
