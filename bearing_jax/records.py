@@ -3,7 +3,8 @@
 The record holds plain numpy arrays and scalars only (it loads with `allow_pickle=False`, and
 `bearing_jax.data.load_recording` reads it back): `signal` (m/s^2, with sensor noise if asked),
 `accel_x`, `accel_y` (m/s^2, noise-free), `fs` (Hz), `rpm`, `duration` (s), `fault` ("none",
-"outer", "inner", "ball"), `width_m`, `depth_m` (m; 0 for "none"), `bearing`, `step_deg`,
+"outer", "inner", "ball"), `width_m`, `depth_m` (m; 0 for "none"), `bearing` (the geometry's
+name) with `balls`, `ball_diameter_m`, `pitch_diameter_m` and `contact_angle_rad`, `step_deg`,
 `noise_snr_db` (dB) and `noise_rms` (m/s^2) as requested (NaN when not), `seed` (of the noise)
 and `version`.
 """
@@ -18,6 +19,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .defects import AbstractDefect, NoDefect, defect_type
+from .geometry import BearingGeometry
+from .geometry import bearing as _geometry
 
 __all__ = ["NO_NOISE", "SensorNoise", "make_defect", "save_record", "simulate_record"]
 
@@ -47,7 +50,7 @@ def simulate_record(
     rpm: float,
     duration: float,
     fs: float,
-    bearing: str,
+    bearing: str | BearingGeometry,
     step_deg: float,
     noise: SensorNoise = NO_NOISE,
     progress: Callable[[float], None] | None = None,
@@ -63,13 +66,14 @@ def simulate_record(
     from .noise import add_sensor_noise
     from .simulate import simulate
 
+    geometry = _geometry(bearing)
     sim = simulate(
         defect,
         rpm=rpm,
         duration=duration,
         fs=fs,
         step_deg=step_deg,
-        bearing_name=bearing,
+        bearing_name=geometry,
         progress=progress,
     )
     clean = np.asarray(sim.signal)  # blocks until the run is done
@@ -94,7 +98,11 @@ def simulate_record(
         "fault": np.str_(defect_type(defect).fault),
         "width_m": np.float64(defect.width),
         "depth_m": np.float64(defect.depth),
-        "bearing": np.str_(bearing),
+        "bearing": np.str_(geometry.name),
+        "balls": np.int64(geometry.n_balls),
+        "ball_diameter_m": np.float64(geometry.ball_diameter),
+        "pitch_diameter_m": np.float64(geometry.pitch_diameter),
+        "contact_angle_rad": np.float64(geometry.contact_angle),
         "step_deg": np.float64(step_deg),
         "noise_snr_db": optional(noise.snr_db),
         "noise_rms": optional(noise.rms),
