@@ -1,0 +1,175 @@
+"""Diagnosis across rigs: is `bearing_jax.diagnose` right on bearings, speeds and rates it was
+not tuned on, and does its confidence mean what it says?
+
+For a seeded random draw of recordings, simulate each with the simulator as a stand-in for a
+rig the diagnosis has never seen: a bearing drawn from the presets of the public data sets
+(CWRU's 6205 and 6203, MFPT's NICE bearing, Paderborn's 6203, XJTU-SY's UER204, the IMS rig's
+ZA-2115), a fault (none, outer, inner, ball; cycled), a speed of 600-1800 rpm, a sample rate
+of 12-100 kHz, a housing resonator of 2-8 kHz (below 0.4 fs) that carries the impacts, 1 % cage
+slip, and white sensor noise at 10, 0 or -5 dB SNR. `diagnose` then gets the signal, the rate,
+the nominal speed and the right bearing, with its defaults. The table lists every call, the
+summary how often a fault is named right, and, by confidence, how often a call is right.
+
+    .venv/bin/python identify/diagnosis_rigs.py --out /tmp/dr              # 48 recordings
+    .venv/bin/python identify/diagnosis_rigs.py --quick --out /tmp/dr      # 8, a smoke test
+
+Writes `diagnosis_rigs.md` and `diagnosis_rigs.json`, with `--readme` also the section of that
+name in identify/README.md; progress goes to stderr.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import _study  # sibling module (identify/ is not a package)
+import numpy as np
+
+import bearing_jax as bj
+from bearing_jax.records import make_defect
+
+BEARINGS = ("6205", "6203", "MFPT", "KAt-6203", "UER204", "ZA-2115")
+FAULTS = ("none", "outer", "inner", "ball")
+RPM = (600.0, 1800.0)
+RATES_HZ = (12_000.0, 25_600.0, 48_000.0, 97_656.0)
+RESONATOR_HZ = (2_000.0, 8_000.0)
+MAX_RESONATOR_FRACTION = 0.4  # of fs
+SNRS_DB = (10.0, 0.0, -5.0)
+SLIP_RMS = 0.01
+WIDTH_MM = (0.2, 0.6)
+DEPTH_UM = (2.0, 6.0)
+DURATION_S = 2.0
+CONFIDENCE_BINS = (0.0, 0.5, 0.8, 0.95, 1.0)
+
+
+def draw_cases(n: int, seed: int) -> list[dict]:
+    """`n` recordings; case k depends only on (seed, k), and the faults cycle."""
+    cases = []
+    for i in range(n):
+        rng = np.random.default_rng([seed, i])
+        fs = float(rng.choice(RATES_HZ))
+        hi = min(RESONATOR_HZ[1], MAX_RESONATOR_FRACTION * fs)
+        cases.append(
+            {
+                "case": i + 1,
+                "bearing": str(rng.choice(BEARINGS)),
+                "fault": FAULTS[i % len(FAULTS)],
+                "rpm": float(rng.uniform(*RPM)),
+                "fs": fs,
+                "resonator_hz": float(rng.uniform(RESONATOR_HZ[0], hi)),
+                "snr_db": float(rng.choice(SNRS_DB)),
+                "width": float(rng.uniform(*WIDTH_MM)) * 1e-3,
+                "depth": float(rng.uniform(*DEPTH_UM)) * 1e-6,
+                "seed": int(rng.integers(2**31)),
+            }
+        )
+    return cases
+
+
+def recording(case: dict) -> np.ndarray:
+    """The simulated recording of `case`: resonator acceleration with slip and sensor noise."""
+    params = bj.ModelParameters(
+        resonator=bj.Resonator(frequency_hz=case["resonator_hz"]),
+        slip=bj.Slip.random(SLIP_RMS, seed=case["seed"]),
+    )
+    defect = make_defect(case["fault"], case["width"], case["depth"])
+    sim = bj.simulate(
+        defect,
+        rpm=case["rpm"],
+        duration=DURATION_S,
+        fs=case["fs"],
+        bearing_name=case["bearing"],
+        params=params,
+    )
+    return np.asarray(bj.add_sensor_noise(sim.signal, snr_db=case["snr_db"], seed=case["seed"]))
+
+
+def run_case(case: dict) -> dict:
+    t0 = time.perf_counter()
+    x = recording(case)
+    d = bj.diagnose(x, case["fs"], case["rpm"], bearing=case["bearing"])
+    return {
+        **case,
+        "called": d.fault,
+        "confidence": float(d.confidence),
+        "right": d.fault == case["fault"],
+        "evidence_db": {k: float(v) for k, v in d.evidence_db.items()},
+        "view": d.method,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def calibration(results: list[dict]) -> list[dict]:
+    """Per confidence bin: calls, right calls."""
+    rows = []
+    for lo, hi in zip(CONFIDENCE_BINS[:-1], CONFIDENCE_BINS[1:], strict=True):
+        inside = [
+            r
+            for r in results
+            if lo <= r["confidence"] < hi or (hi == 1.0 and r["confidence"] == 1.0)
+        ]
+        right = sum(r["right"] for r in inside)
+        rows.append({"lo": lo, "hi": hi, "calls": len(inside), "right": right})
+    return rows
+
+
+def markdown(results: list[dict], info: dict) -> str:
+    rows = [
+        [
+            str(r["case"]),
+            r["bearing"],
+            f"{r['rpm']:.0f}",
+            f"{r['fs'] / 1e3:.1f}",
+            f"{r['resonator_hz'] / 1e3:.1f}",
+            f"{r['snr_db']:g}",
+            r["fault"],
+            r["called"],
+            f"{r['confidence']:.2f}",
+            "yes" if r["right"] else "**no**",
+        ]
+        for r in results
+    ]
+    columns = ["case", "bearing", "rpm", "fs kHz", "resonance kHz", "SNR dB", "fault", "called",
+               "confidence", "right"]  # fmt: skip
+    lines = ["## Diagnosis across rigs", "", _study.machine_line(info), ""]
+    lines += _study.table(columns, rows)
+    lines += ["", "| fault | recordings | named right |", "|---|---|---|"]
+    for fault in FAULTS:
+        mine = [r for r in results if r["fault"] == fault]
+        lines.append(f"| {fault} | {len(mine)} | {sum(r['right'] for r in mine)} |")
+    lines += ["", "| confidence | calls | right |", "|---|---|---|"]
+    for row in calibration(results):
+        lines.append(f"| {row['lo']:g}-{row['hi']:g} | {row['calls']} | {row['right']} |")
+    wrong = [r for r in results if not r["right"] and r["confidence"] > 0.5]
+    lines += [
+        "",
+        f"{sum(r['right'] for r in results)} of {len(results)} named right; "
+        f"{len(wrong)} wrong call(s) with confidence above 0.5.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = _study.parser(__doc__, "8 recordings instead of 48")
+    p.add_argument("--cases", type=int, default=None, help="number of recordings (default 48)")
+    p.add_argument("--seed", type=int, default=_study.DEFAULT_SEED, help="seed of the draw")
+    args = p.parse_args(argv)
+    n = args.cases or (8 if args.quick else 48)
+    info = _study.machine()
+    results = []
+    for case in draw_cases(n, args.seed):
+        result = run_case(case)
+        results.append(result)
+        _study.log(
+            f"case {case['case']}/{n}: {case['bearing']} {case['fault']} at {case['rpm']:.0f} rpm,"
+            f" {case['fs'] / 1e3:.1f} kHz, {case['snr_db']:g} dB -> {result['called']}"
+            f" ({result['confidence']:.2f}) in {result['seconds']:.1f} s"
+        )
+    _study.write(
+        args, "diagnosis_rigs", markdown(results, info), {"machine": info, "cases": results}
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
