@@ -2,7 +2,8 @@
 a killed sweep resumes to the same store, the fault line grows with the defect depth, and the CLI.
 
 One small grid (2 widths x 3 depths x 2 speeds, 0.1 s at 12 kHz, chunks of 4) is run once per
-module and shared; the other runs reuse its compiled chunk (same static settings).
+module and shared; the other runs reuse its compiled chunk (same static settings). The store
+itself (format, lock, verification, resume): tests/test_sweep_store.py.
 """
 
 from __future__ import annotations
@@ -72,11 +73,9 @@ def test_result_layout(reference):
     assert result.line_amplitude.shape == (N, 3)
     assert result.signal.shape == (N, 1200) and result.signal.dtype == np.float32
     assert result.finite.all()
-    # The store reassembles to the very same result (everything loads without pickle).
+    # The store reassembles to the very same result.
     assert_results_equal(load_sweep(store), result, rtol=0)
-    for path in store.iterdir():
-        if path.suffix in (".npz", ".npy"):
-            np.load(path, allow_pickle=False)
+    np.testing.assert_array_equal(load_sweep(store).signal, result.signal)
 
 
 def test_sweep_equals_loop_of_simulate(reference):
@@ -146,58 +145,8 @@ def test_sharded_over_two_devices_equals_unsharded(reference, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------
-# Store: resume, mismatch, atomicity
+# Store: mismatch
 # ---------------------------------------------------------------------------------------------
-
-
-class Killed(Exception):
-    pass
-
-
-def test_killed_sweep_resumes_to_the_same_store(reference, tmp_path):
-    result, ref_store = reference
-    store = tmp_path / "store"
-
-    def kill_after_first_chunk(fraction):
-        raise Killed(fraction)
-
-    with pytest.raises(Killed):
-        sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, progress=kill_after_first_chunk, **RUN)
-    assert sorted(p.name for p in store.glob("chunk_*.npz")) == ["chunk_00000.npz"]
-    with pytest.raises(SweepStoreError, match="incomplete: 2 of 3 chunks missing"):
-        load_sweep(store)
-    partial = load_sweep(store, partial=True)
-    assert partial.finite.tolist() == [True] * 4 + [False] * 8
-    assert np.isnan(partial.line_amplitude[4:]).all()
-
-    # What a kill can leave behind: a temporary file, and (after a crash of the disk) a damaged
-    # chunk. Neither may be taken for a finished chunk.
-    (store / ".chunk_00001.npz.999.tmp").write_bytes(b"half a chunk")
-    (store / "chunk_00002.npz").write_bytes(b"PK\x03\x04 damaged")
-    first = (store / "chunk_00000.npz").stat()
-
-    seen = []
-    resumed = sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, progress=seen.append, **RUN)
-    assert seen[0] == pytest.approx(4 / N)  # reports what was already done, then each chunk
-    assert seen[-1] == 1.0 and len(seen) == 3
-    again = (store / "chunk_00000.npz").stat()
-    assert (again.st_ino, again.st_mtime_ns) == (first.st_ino, first.st_mtime_ns)  # kept
-    assert not list(store.glob(".*.tmp"))
-
-    assert json.loads((store / "manifest.json").read_text()) == json.loads(
-        (ref_store / "manifest.json").read_text()
-    )
-    np.testing.assert_array_equal(
-        np.load(store / "configs.npy"), np.load(ref_store / "configs.npy")
-    )
-    for k in range(3):
-        name = f"chunk_{k:05d}.npz"
-        with np.load(store / name) as a, np.load(ref_store / name) as b:
-            assert sorted(a.files) == sorted(b.files)
-            for key in a.files:
-                np.testing.assert_array_equal(a[key], b[key], err_msg=f"{name}:{key}")
-    assert_results_equal(resumed, result, rtol=0)
-    np.testing.assert_array_equal(resumed.signal, result.signal)
 
 
 def test_store_of_another_sweep_is_refused(reference):
@@ -212,8 +161,11 @@ def test_store_of_another_sweep_is_refused(reference):
 def test_not_a_store(tmp_path):
     with pytest.raises(SweepStoreError, match="not a sweep store"):
         load_sweep(tmp_path)
-    (tmp_path / "chunk_00000.npz").write_bytes(b"")
-    with pytest.raises(SweepStoreError, match="no manifest.json"):
+    (tmp_path / "zarr.json").write_text("{not json")
+    with pytest.raises(SweepStoreError, match="not a readable Zarr group"):
+        load_sweep(tmp_path)
+    (tmp_path / "zarr.json").write_text('{"zarr_format": 3, "node_type": "group"}')
+    with pytest.raises(SweepStoreError, match="a Zarr group but not a sweep store"):
         sweep("outer", WIDTHS, DEPTHS, RPMS, store=tmp_path, **RUN)
 
 

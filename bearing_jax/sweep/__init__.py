@@ -79,12 +79,13 @@ chunks are done and broadcasts that), so the store needs to be reachable from pr
         print(result.gridded(result.line_amplitude[:, 0]).shape)  # (11, 15, 4)
 """
 
+from ._errors import SweepStoreError as SweepStoreError
+from ._errors import SweepStoreWarning as SweepStoreWarning
 from ._features import FEATURES as FEATURES
 from ._features import fault_hz as fault_hz
 from ._features import features as features
 from ._grid import configurations as configurations
 from ._result import SweepResult as SweepResult
-from ._store import SweepStoreError as SweepStoreError
 from ._sweep import load_sweep as load_sweep
 from ._sweep import sweep as sweep
 
@@ -92,6 +93,7 @@ __all__ = [
     "FEATURES",
     "SweepResult",
     "SweepStoreError",
+    "SweepStoreWarning",
     "configurations",
     "fault_hz",
     "features",

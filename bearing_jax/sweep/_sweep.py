@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import numbers
 import os
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -20,9 +22,11 @@ from .._precision import float64_by_default
 from ..defects import AbstractDefect
 from ..geometry import BearingGeometry
 from ..geometry import bearing as _geometry
-from ..model import ModelParameters
-from ..simulate import DEFAULT_STEP_DEG
-from . import _store
+from ..model import BearingModel, ModelParameters
+from ..simulate import DEFAULT_STEP_DEG, _check_model
+from . import _legacy, _store
+from ._errors import SweepStoreError, SweepStoreWarning
+from ._features import check_record
 from ._grid import check_fits, configurations, fault_class, positive
 from ._kernel import (
     AXIS,
@@ -32,6 +36,8 @@ from ._kernel import (
     global_array,
     to_host,
 )
+from ._layout import Layout
+from ._lock import store_lock
 from ._result import SweepResult
 
 DEFAULT_PER_DEVICE = 8
@@ -40,7 +46,7 @@ DEFAULT_PER_DEVICE = 8
 
 @dataclasses.dataclass(frozen=True)
 class _Plan:
-    """A checked sweep: what it runs, how it is chunked, and its manifest."""
+    """A checked sweep: what it runs, how it is chunked, and its store attributes."""
 
     fault: str
     configs: np.ndarray
@@ -53,17 +59,14 @@ class _Plan:
     signals: bool
     dtype: jnp.dtype
     devices: tuple
-    chunk_size: int
-    batch: int  # the compiled chunk's size: chunk_size padded to a multiple of the devices
+    layout: Layout  # the chunks: blocks of the sweep's shape
+    batch: int  # the compiled chunk's size: the largest block padded to a multiple of devices
     params: ModelParameters  # its float leaves as arrays of `dtype`
-    manifest: dict
+    meta: dict
 
     @property
     def n(self) -> int:
         return self.configs.shape[0]
-
-    def bounds(self, k: int) -> tuple[int, int]:
-        return _store.chunk_bounds(k, self.chunk_size, self.n)
 
 
 def _is_float(x) -> bool:
@@ -76,8 +79,8 @@ def _chunk_size(chunk_size, store: Path | None, n_devices: int) -> int:
     """The chunk size asked for; by default the store's, else `DEFAULT_PER_DEVICE` per
     device."""
     if chunk_size is None:
-        old = None if store is None else _store.read_manifest(store)
-        chunk_size = int(old["chunk_size"]) if old else DEFAULT_PER_DEVICE * n_devices
+        found = None if store is None else _store.read_attributes(store)
+        chunk_size = int(found[0]["chunk_size"]) if found else DEFAULT_PER_DEVICE * n_devices
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, numbers.Integral):
         raise ValueError(f"chunk_size must be a positive int, got {chunk_size!r}")
     if chunk_size < 1:
@@ -104,7 +107,8 @@ def _plan(
     n_harmonics,
     dtype,
 ) -> _Plan:
-    """Check every argument of `sweep` (ValueError naming the bad one) and plan the run."""
+    """Check every argument of `sweep` (ValueError naming the bad one), as far as every check
+    the run itself would make, and plan the run."""
     name, cls = fault_class(fault)
     configs, shape = configurations(widths, depths, rpms, grid=grid)
     geometry = _geometry(bearing)
@@ -115,6 +119,7 @@ def _plan(
     if not (isinstance(n_harmonics, int) and n_harmonics >= 1):
         raise ValueError(f"n_harmonics must be a positive int, got {n_harmonics!r}")
     check_fits(cls, float(configs[:, 0].max()), geometry)
+    check_record(name, geometry, configs[:, 2], duration, fs, n_harmonics)
     devices = tuple(jax.devices() if devices is None else devices)
     if not devices:
         raise ValueError("devices is empty")
@@ -123,10 +128,12 @@ def _plan(
         lambda x: jnp.asarray(x, dtype) if _is_float(x) else x,
         ModelParameters() if params is None else params,
     )
+    # The simulator's checks of every configuration's physics (the run skips them: traced).
+    _check_model(BearingModel.build(cls(*configs[:, :2].T), configs[:, 2], geometry, params))
     chunk_size = _chunk_size(chunk_size, store, len(devices))
-    n = configs.shape[0]
+    layout = Layout.of(shape, chunk_size)
     step_rpm = float(configs[:, 2].max())
-    manifest = {
+    meta = {
         "format": _store.STORE_FORMAT,
         "fault": name,
         "bearing": geometry.name,
@@ -135,19 +142,21 @@ def _plan(
         "fs": float(fs),
         "step_deg": float(step_deg),
         "step_rpm": step_rpm,
+        "units": _store.ATTRIBUTE_UNITS,
         "n_harmonics": n_harmonics,
         "signals": bool(signals),
         "dtype": str(dtype),
         "chunk_size": chunk_size,
-        "n_configs": n,
-        "n_chunks": -(-n // chunk_size),
+        "chunk_shape": list(layout.block),
+        "n_configs": configs.shape[0],
+        "n_chunks": layout.n_blocks,
         "shape": list(shape),
         "grid": bool(grid),
         "configs_sha256": _store.sha256_tree(configs),
         "params_sha256": _store.sha256_tree(params),
         "version": _version(),
     }
-    return _Plan(
+    plan = _Plan(
         fault=name,
         configs=configs,
         geometry=geometry,
@@ -159,11 +168,18 @@ def _plan(
         signals=bool(signals),
         dtype=dtype,
         devices=devices,
-        chunk_size=chunk_size,
-        batch=-(-chunk_size // len(devices)) * len(devices),
+        layout=layout,
+        batch=-(-layout.max_size // len(devices)) * len(devices),
         params=params,
-        manifest=manifest,
+        meta=meta,
     )
+    # Trace the compiled chunk (jit caches the trace for the run): the simulator's own checks
+    # of the record, the step and the memory refuse here, before any store is touched.
+    fn, batch_sharding, dyn = _kernel(plan)
+    jax.eval_shape(
+        fn, jax.ShapeDtypeStruct((plan.batch, 3), configs.dtype, sharding=batch_sharding), dyn
+    )
+    return plan
 
 
 def _version() -> str:
@@ -172,24 +188,8 @@ def _version() -> str:
     return __version__
 
 
-def _done_chunks(plan: _Plan, store: Path | None, leader: bool) -> np.ndarray:
-    """Which chunks are already on disk: process 0 opens (or creates) the store and decides,
-    and every process gets its answer."""
-    done = np.zeros(plan.manifest["n_chunks"], dtype=bool)
-    if store is None:
-        return done
-    if leader:
-        _store.open_store(store, plan.manifest, plan.configs)
-        done = _store.chunks_done(store, plan.manifest)
-    return broadcast_from_leader(done)
-
-
-def _run_chunks(plan: _Plan, todo: list[int], finish: Callable[[int, dict], None]) -> None:
-    """Compute the chunks `todo`, handing each chunk's host features to `finish(k, piece)`.
-
-    The next chunk is dispatched before the last is fetched, so the devices keep busy while
-    the host writes.
-    """
+def _kernel(plan: _Plan):
+    """The compiled chunk, the sharding of its configurations and its replicated parameters."""
     dynamic_params, static_params = eqx.partition(plan.params, eqx.is_array)
     fn, mesh = chunk_function(
         plan.fault,
@@ -205,21 +205,60 @@ def _run_chunks(plan: _Plan, todo: list[int], finish: Callable[[int, dict], None
         plan.devices,
         CPU_VECTOR_WIDTH,
     )
-    batch_sharding = NamedSharding(mesh, P(AXIS))
     replicated = NamedSharding(mesh, P())
     dyn = jax.tree.map(lambda x: global_array(np.asarray(x), replicated), dynamic_params)
+    return fn, NamedSharding(mesh, P(AXIS)), dyn
+
+
+def _open(plan: _Plan, path: Path, leader: bool, stack: contextlib.ExitStack):
+    """Process 0 takes the store's lock (held until `stack` closes), opens or creates the
+    store and finds the chunks already done (verifying every one: a damaged chunk is computed
+    again); every process gets which chunks are done. Returns the store (None off process
+    0) and the done flags."""
+    status = np.zeros(plan.layout.n_blocks + 1, np.int8)  # [failed, done...]
+    store, error = None, None
+    if leader:
+        try:
+            stack.enter_context(store_lock(path))
+            store = _store.open_for_writing(path, plan.meta, plan.configs)
+            for k in range(plan.layout.n_blocks):
+                data, problem = store.check(k)
+                status[k + 1] = data is not None
+                if problem is not None:
+                    warnings.warn(
+                        f"store {os.fspath(path)!r}: {store.describe(k)} is damaged ({problem});"
+                        " computing it again",
+                        SweepStoreWarning,
+                        stacklevel=3,
+                    )
+        except SweepStoreError as exc:
+            error, status[0] = exc, 1
+    status = broadcast_from_leader(status)
+    if error is not None:
+        raise error
+    if status[0]:
+        raise SweepStoreError(f"process 0 could not open the store {os.fspath(path)!r}")
+    return store, status[1:].astype(bool)
+
+
+def _run_chunks(plan: _Plan, todo: list[int], finish: Callable[[int, dict], None]) -> None:
+    """Compute the chunks `todo`, handing each chunk's host features (rows in the order of
+    `plan.layout.indices(k)`) to `finish(k, piece)`.
+
+    The next chunk is dispatched before the last is fetched, so the devices keep busy while
+    the host writes.
+    """
+    fn, batch_sharding, dyn = _kernel(plan)
 
     def dispatch(k):
-        lo, hi = plan.bounds(k)
-        rows = plan.configs[lo:hi]
+        rows = plan.configs[plan.layout.indices(k)]
         # Pad to the one compiled shape with copies of a real configuration (no NaN).
         rows = np.concatenate([rows, np.repeat(rows[-1:], plan.batch - rows.shape[0], axis=0)])
         return k, fn(global_array(rows, batch_sharding), dyn)
 
     def fetch(k, out):
-        lo, hi = plan.bounds(k)
-        piece = {key: to_host(v)[: hi - lo] for key, v in out.items()}
-        finish(k, {"index": np.arange(lo, hi), "configs": plan.configs[lo:hi], **piece})
+        m = plan.layout.indices(k).size
+        finish(k, {key: to_host(v)[:m] for key, v in out.items()})
 
     pending = None
     for k in todo:
@@ -303,55 +342,58 @@ def sweep(
         dtype=dtype,
     )
     leader = jax.process_index() == 0
-    done = _done_chunks(plan, store_path, leader)
-    finished = sum(hi - lo for lo, hi in map(plan.bounds, np.flatnonzero(done)))
-    todo = [int(k) for k in np.flatnonzero(~done)]
-    if progress is not None and finished and todo:
-        progress(finished / plan.n)
-    pieces: dict[int, dict] = {}
-
-    def finish(k: int, piece: dict) -> None:
-        nonlocal finished
+    with contextlib.ExitStack() as stack:
         if store_path is None:
-            pieces[k] = piece
-        elif leader:
-            _store.write_chunk(store_path, k, piece)
-        finished += piece["index"].size
-        if progress is not None:
+            store, done = None, np.zeros(plan.layout.n_blocks, dtype=bool)
+        else:
+            store, done = _open(plan, store_path, leader, stack)
+        sizes = [plan.layout.indices(k).size for k in range(plan.layout.n_blocks)]
+        finished = sum(size for size, d in zip(sizes, done, strict=True) if d)
+        todo = [int(k) for k in np.flatnonzero(~done)]
+        if progress is not None and finished and todo:
             progress(finished / plan.n)
+        values: dict[str, np.ndarray] = {}
 
-    if todo:
-        _run_chunks(plan, todo, finish)
-    if store_path is not None:
-        # Only process 0 reads the store; the others have nothing to assemble from.
-        return load_sweep(store_path, signals=signals) if leader else None
-    return _store.assemble(plan.manifest, plan.configs, [pieces[k] for k in sorted(pieces)])
+        def finish(k: int, piece: dict) -> None:
+            nonlocal finished
+            if store_path is None:
+                for key, v in piece.items():
+                    if key not in values:
+                        values[key] = np.empty((plan.n,) + v.shape[1:], v.dtype)
+                    values[key][plan.layout.indices(k)] = v
+            elif leader:
+                store.write(k, piece)
+            finished += sizes[k]
+            if progress is not None:
+                progress(finished / plan.n)
+
+        if todo:
+            _run_chunks(plan, todo, finish)
+        if store_path is not None:
+            # Only process 0 reads the store; the others have nothing to assemble from.
+            return _store.load(store_path, signals=signals, partial=False) if leader else None
+    return _store.make_result(plan.meta, plan.configs, values)
 
 
 def load_sweep(
     store: str | os.PathLike, *, signals: bool = True, partial: bool = False
 ) -> SweepResult:
-    """Reassemble the `SweepResult` of a store written by `sweep(..., store=store)`.
+    """Read the `SweepResult` of a store written by `sweep(..., store=store)`, checking every
+    chunk against its checksums.
 
     Args:
-        store: the store directory.
+        store: the store directory (a Zarr group; `xarray.open_zarr(store)` reads it too).
+            A store of the old `.npz` format (`manifest.json`, `configs.npy`, chunk files) is
+            read as well.
         signals: load the signals too, if the store has them.
-        partial: allow missing chunks, whose configurations get NaN features and `finite`
-            False (to look at a sweep still running); else a missing chunk is an error.
+        partial: allow missing or damaged chunks, whose configurations get NaN features and
+            `finite` False (to look at a sweep still running); else either is an error.
 
-    Raises `SweepStoreError` for a directory that is not a store, or is incomplete.
+    Raises `SweepStoreError` for a directory that is not a store, or one incomplete or damaged.
     """
     path = Path(store)
-    manifest = _store.read_manifest(path)
-    if manifest is None:
-        raise _store.SweepStoreError(
-            f"{os.fspath(path)!r} is not a sweep store (no {_store.MANIFEST})"
-        )
-    if manifest.get("format") != _store.STORE_FORMAT:
-        raise _store.SweepStoreError(
-            f"{os.fspath(path)!r}: store format {manifest.get('format')!r}, expected "
-            f"{_store.STORE_FORMAT!r}"
-        )
-    configs = np.load(path / _store.CONFIGS, allow_pickle=False)
-    pieces = _store.read_pieces(path, manifest, signals=signals, partial=partial)
-    return _store.assemble(manifest, configs, pieces)
+    manifest = _legacy.read_manifest(path)
+    if manifest is not None and not (path / _store.GROUP_META).is_file():
+        configs, values = _legacy.load_legacy(path, manifest, signals=signals, partial=partial)
+        return _store.make_result(manifest, configs, values)
+    return _store.load(path, signals=signals, partial=partial)
