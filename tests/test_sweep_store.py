@@ -297,6 +297,9 @@ def test_a_directory_that_is_not_a_store_is_left_alone(tmp_path):
     with pytest.raises(SweepStoreError, match=r"not empty \(notes.txt\) and is not a sweep store"):
         sweep("outer", WIDTHS, DEPTHS, RPMS, store=tmp_path, **RUN)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    with pytest.raises(SweepStoreError, match="exists and is not a directory"):
+        sweep("outer", WIDTHS, DEPTHS, RPMS, store=tmp_path / "notes.txt", **RUN)
+    assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
 def test_store_of_another_sweep_is_refused(reference):

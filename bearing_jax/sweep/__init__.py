@@ -13,10 +13,10 @@ How it scales:
   fastest speed of the sweep, `step_rpm = max(rpms)`: at `step_deg` there, and the same step in
   seconds at every slower speed, which is then a slightly finer step in degrees. A loop of
   `simulate(..., step_rpm=max(rpms))` gives the same numbers (the tests check it).
-- **Bounded memory.** Configurations go through in chunks of `chunk_size`; the last chunk is
-  padded (with copies of its last configuration, dropped afterwards) to the same shape, so it
-  does not compile again. Memory is that of one chunk (two while the next is dispatched),
-  whatever the size of the sweep.
+- **Bounded memory.** Configurations go through in chunks of at most `chunk_size` (see Chunks
+  below); a smaller chunk is padded (with copies of its last configuration, dropped afterwards)
+  to the largest one's shape, so it does not compile again. Memory is that of one chunk (two
+  while the next is dispatched), whatever the size of the sweep.
 - **Devices.** Each chunk is split over a 1-D `jax.sharding.Mesh` of the devices (axis
   `"configs"`): the configurations carry a `NamedSharding` over that axis and every device
   simulates its own slice (`jax.shard_map` around the batched simulation; no communication).
@@ -25,36 +25,79 @@ How it scales:
   fill the CPU's vector lanes; equal to `jax.vmap` of `simulate` to rounding, and compiled for
   512-bit vectors on CPUs. Measured with 64 configurations on a 2-core AVX-512 Xeon:
   ~200-300 ns per RK4 step and configuration, against ~420-540 for the vmap of `simulate`.
-  The default chunk size is a multiple of the device count; another one is padded up to one.
-- **Resumable store.** With `store=DIR` every finished chunk is written at once, atomically, to
-  `DIR/chunk_XXXXX.npz`; a killed sweep started again with the same arguments skips what is on
-  disk and loses nothing finished. `load_sweep(DIR)` reassembles the result.
+  The default chunk size is a multiple of the device count; the compiled chunk is padded up to
+  one where the chunks are not.
+- **Resumable store.** With `store=DIR` every finished chunk is written at once to a Zarr v3
+  group; a killed sweep started again with the same arguments verifies what is on disk, keeps
+  every intact chunk, computes the rest (and any damaged chunk) and gives the same numbers bit
+  for bit. `load_sweep(DIR)` reads it back as a `SweepResult`; `xarray.open_zarr(DIR)` reads
+  it as a labelled Dataset.
 
-Store format (a directory; every file loads with `numpy.load(..., allow_pickle=False)`):
+Chunks. A chunk is one unit of work and one unit of storage. For a grid, chunks are blocks of
+the (width, depth, speed) grid of at most `chunk_size` configurations, filled from the speed axis
+back (whole rows of speeds, then of depths, then widths: `chunk_shape` in the attributes); for a
+list, `chunk_size` consecutive configurations. Every stored array is chunked the same way, so
+block `k` is exactly one Zarr chunk of each array.
 
-- `manifest.json`: what the sweep is (`format`, fault, bearing, duration, fs, step_deg,
-  step_rpm, n_harmonics, signals, dtype, chunk_size, n_configs, n_chunks, shape, grid, the
-  SHA-256 of the configurations, of the model parameters and of the geometry, and the package
-  version). A restart compares it with its own arguments and refuses (`SweepStoreError`, naming
-  the fields that differ) instead of mixing two sweeps.
-- `configs.npy`: the configurations, shape (n_configs, 3): width (m), depth (m), speed (rpm).
-- `chunk_XXXXX.npz`: chunk `XXXXX` (configurations `XXXXX * chunk_size` onwards): `index`
-  (int64 configuration numbers), `configs`, and one array per feature (see `SweepResult`),
-  plus `signal` when the sweep keeps signals.
+Store format (`bearing_jax.sweep/2`, a Zarr v3 group; `zarr`, `xarray` or any Zarr v3 reader
+opens it):
 
-Each file is written under a temporary name in the same directory, flushed to disk (`fsync`)
-and renamed over its final name with `os.replace`, which is atomic on POSIX and Windows: a file
-with a final name is always complete, and a kill leaves at most a temporary file (removed on the
-next start). That gives what a Zarr array would (chunked storage, independent chunk writes,
-resume by listing the chunks present, atomic chunk replacement) with numpy alone; chunks are
-whole configurations, the natural unit of both the computation and a resume.
+- Group attributes: what the sweep is: `format`, `fault`, `bearing` and `bearing_sha256` (the
+  geometry), `duration` (s), `fs` (Hz), `step_deg`, `step_rpm` (rev/min), `units` (of those),
+  `n_harmonics`, `signals`, `dtype`, `chunk_size`, `chunk_shape`, `n_configs`, `n_chunks`,
+  `shape`, `grid`, the SHA-256 of the configurations and of the model parameters, and the
+  package `version`. A restart compares them with its own arguments and refuses
+  (`SweepStoreError`, naming the fields that differ) instead of mixing two sweeps.
+- One array per feature (`SweepResult`'s names), dimensions `(width, depth, rpm[, harmonic])`
+  for a grid, `(config[, harmonic])` for a list; `signal` adds `time` (float32, with
+  `signals=True`). Each has `units` and `long_name` attributes; `dimension_names` carry the
+  dimensions.
+- Coordinates: `width` and `depth` (m), `rpm` (the shaft speed, units "rev/min"), `harmonic`
+  (1..n_harmonics), `time` (s from the first sample). For a list, `width`, `depth` and `rpm` run
+  along `config` (named in each array's `coordinates` attribute, so xarray makes them
+  coordinates).
+- `chunks_done/sha256`, shape (n_chunks, 32): the SHA-256 of each finished chunk's data,
+  written after its arrays (zeros: not finished). A subgroup, so xarray does not list it.
+- Metadata consolidated into the root `zarr.json` (what `xarray.open_zarr` reads first), written
+  once when the store is created; chunks do not change it.
+
+Every array chunk ends with a CRC-32C (the `crc32c` codec), so a damaged byte is found on read.
+A chunk counts as done only when its record is there, every array's chunk decodes and the data
+hash to the record: a resume checks all of that for every chunk (all of its data) and computes
+any chunk that fails again, with a `SweepStoreWarning`; `load_sweep` checks the same and names a
+damaged chunk (`SweepStoreError`: run the same sweep again to repair it). Zarr writes each file
+under a temporary name and renames it; a kill leaves at most such a file (removed on the next
+start) and an unfinished chunk without its record.
+
+One writer: `DIR/sweep.lock` names the process writing the store (pid, host, since when). A
+second sweep into the same store is refused at once (`SweepStoreError` naming the holder); the
+lock of a sweep that no longer runs (same host, its process gone) is taken over with a
+`SweepStoreWarning`. The lock is released however the sweep ends. Reading needs no lock.
+
+Before the store is touched, every argument is checked, including the simulator's own checks
+(the record length, the solver step against `fs`, the step count and memory of one chunk, every
+configuration's physics) and the features' needs (`MIN_FAULT_PERIODS` periods of the slowest
+fault frequency in the record, the highest harmonic's search below the Nyquist frequency): a
+refused sweep writes nothing. A directory that is neither empty nor a sweep store is refused.
+A store of the old `.npz` format (`manifest.json`, `configs.npy`, `chunk_XXXXX.npz`) is still
+read by `load_sweep`; `sweep` refuses to resume it (start a new directory).
+
+Reading a store with xarray::
+
+    import xarray as xr
+
+    ds = xr.open_zarr("sweeps/outer")  # dims width, depth, rpm, harmonic
+    line = ds.line_amplitude.sel(harmonic=1)  # m/s^2, over (width, depth, rpm)
+    line.sel(rpm=1797.0).plot()  # width x depth at one speed
+    print(ds.attrs["fs"], ds.rpm.attrs["units"])  # 48000.0 rev/min
 
 Multi-host: run the same program on every host, calling `jax.distributed.initialize()` before
 JAX does anything else; `jax.devices()` then lists the devices of all hosts and `sweep` builds
 its mesh over all of them. Every process must pass the same arguments. Each process builds only
 its own devices' share of each chunk (`jax.make_array_from_callback`), the chunk's features are
-gathered to every process, and process 0 alone reads and writes the store (it decides which
-chunks are done and broadcasts that), so the store needs to be reachable from process 0 only::
+gathered to every process, and process 0 alone holds the lock and reads and writes the store
+(it decides which chunks are done and broadcasts that), so the store needs to be reachable from
+process 0 only::
 
     # sweep_job.py, started once per host, e.g. `srun --nodes=4 python sweep_job.py`
     import jax
@@ -82,6 +125,7 @@ chunks are done and broadcasts that), so the store needs to be reachable from pr
 from ._errors import SweepStoreError as SweepStoreError
 from ._errors import SweepStoreWarning as SweepStoreWarning
 from ._features import FEATURES as FEATURES
+from ._features import MIN_FAULT_PERIODS as MIN_FAULT_PERIODS
 from ._features import fault_hz as fault_hz
 from ._features import features as features
 from ._grid import configurations as configurations
@@ -91,6 +135,7 @@ from ._sweep import sweep as sweep
 
 __all__ = [
     "FEATURES",
+    "MIN_FAULT_PERIODS",
     "SweepResult",
     "SweepStoreError",
     "SweepStoreWarning",

@@ -141,6 +141,8 @@ def _take_over(lock: Path, stale: dict, me: dict) -> bool:
 def acquire(directory: Path) -> dict:
     """Take the store's lock (creating the directory), or raise `SweepStoreError` naming its
     holder. Returns this process's lock record, for `release`."""
+    if directory.exists() and not directory.is_dir():
+        raise SweepStoreError(f"store {os.fspath(directory)!r} exists and is not a directory")
     directory.mkdir(parents=True, exist_ok=True)
     lock, me = directory / LOCK_NAME, _me()
     for _ in range(3):

@@ -231,7 +231,7 @@ def _open(plan: _Plan, path: Path, leader: bool, stack: contextlib.ExitStack):
                         SweepStoreWarning,
                         stacklevel=3,
                     )
-        except SweepStoreError as exc:
+        except Exception as exc:  # raised below, once the other processes know
             error, status[0] = exc, 1
     status = broadcast_from_leader(status)
     if error is not None:
@@ -300,11 +300,14 @@ def sweep(
         duration: length of each signal (s). fs: sample rate (Hz).
         grid: True for the outer product width x depth x speed; False for an explicit list of
             configurations whose columns are `widths`, `depths`, `rpms` (equal lengths).
-        chunk_size: configurations per chunk (compiled once; memory is one chunk's). Default
-            8 per device; a size that is not a multiple of the device count is padded to one.
+        chunk_size: the most configurations per chunk (compiled once; memory is one chunk's;
+            a grid's chunks are blocks of it, see the package docstring). Default 8 per
+            device; a size that is not a multiple of the device count is padded to one.
             Resuming a store without it takes the store's.
-        store: a directory to write each finished chunk to, and to resume from (see the
-            package docstring). The result is then read back from it.
+        store: a new or empty directory to write the sweep into as a Zarr group (each chunk
+            as it finishes), or the store of the same sweep to resume (see the package
+            docstring). The result is then read back from it. One sweep writes a store at a
+            time (its lock, `DIR/sweep.lock`).
         signals: also return (and store) the signals, float32.
         bearing: geometry preset or a `BearingGeometry`. params: model parameters.
         progress: called with the fraction of configurations done (0..1) after each chunk
@@ -316,6 +319,16 @@ def sweep(
             equals `simulate(..., step_deg=step_deg, step_rpm=max(rpms))`.
         n_harmonics: lines read at 1..n_harmonics times the fault frequency.
         dtype: the simulation's dtype (default float64 with x64 on).
+
+    Raises:
+        ValueError: an argument out of range, as any check of the run would find it (before
+            the store is touched, so a refused sweep writes nothing).
+        SweepStoreError: (a ValueError) the store is another sweep's, is being written by
+            another process, is of the old format, or is a directory that is not a store.
+
+    Warns:
+        SweepStoreWarning: a resume computes a damaged chunk again, or takes over the lock of
+            a sweep that no longer runs.
 
     Returns:
         A `SweepResult`. Configurations whose simulation is not finite have `finite` False and
@@ -392,8 +405,8 @@ def load_sweep(
     Raises `SweepStoreError` for a directory that is not a store, or one incomplete or damaged.
     """
     path = Path(store)
-    manifest = _legacy.read_manifest(path)
-    if manifest is not None and not (path / _store.GROUP_META).is_file():
+    manifest = None if (path / _store.GROUP_META).is_file() else _legacy.read_manifest(path)
+    if manifest is not None:
         configs, values = _legacy.load_legacy(path, manifest, signals=signals, partial=partial)
         return _store.make_result(manifest, configs, values)
     return _store.load(path, signals=signals, partial=partial)
