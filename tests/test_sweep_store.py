@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -226,6 +227,30 @@ def test_data_that_disagree_with_their_record_are_computed_again(reference, tmp_
     assert_bitwise_equal(resumed, in_memory)
 
 
+def test_damaged_coordinates_are_repaired(reference, tmp_path):
+    in_memory, _, _ = reference
+    store = tmp_path / "store"
+    sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, **RUN)
+    flip_one_byte(store / "width" / "c" / "0")
+    with pytest.raises(SweepStoreError, match="coordinate arrays are damaged.*run the same sweep"):
+        load_sweep(store)
+    assert_bitwise_equal(sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, **RUN), in_memory)
+
+
+def test_a_creation_cut_short_is_completed(reference, tmp_path):
+    """A store whose metadata was never consolidated (killed while creating its arrays) is
+    created again, the attributes kept."""
+    in_memory, _, _ = reference
+    store = tmp_path / "store"
+    sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, **RUN)
+    node = json.loads((store / "zarr.json").read_text())
+    del node["consolidated_metadata"]
+    (store / "zarr.json").write_text(json.dumps(node))
+    shutil.rmtree(store / "rms")
+    assert_bitwise_equal(sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, **RUN), in_memory)
+    assert_bitwise_equal(load_sweep(store), in_memory)
+
+
 # ---------------------------------------------------------------------------------------------
 # The lock
 # ---------------------------------------------------------------------------------------------
@@ -270,6 +295,27 @@ def test_a_stale_lock_is_taken_over(reference, tmp_path):
         result = sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, **RUN)
     assert_bitwise_equal(result, in_memory)
     assert not (store / LOCK_NAME).exists()
+
+
+def test_an_unreadable_lock_is_refused(tmp_path):
+    store = tmp_path / "store"
+    store.mkdir()
+    (store / LOCK_NAME).write_text("")
+    with pytest.raises(SweepStoreError, match="unreadable lock file"):
+        sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, **RUN)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="process start times: Linux")
+def test_a_lock_whose_pid_was_reused_is_stale(reference, tmp_path):
+    """The pid runs again, but as a process started after the lock was taken."""
+    in_memory, _, _ = reference
+    store = tmp_path / "store"
+    write_lock(store, os.getpid())
+    holder = json.loads((store / LOCK_NAME).read_text())
+    (store / LOCK_NAME).write_text(json.dumps({**holder, "start_ticks": 1}))
+    with pytest.warns(SweepStoreWarning, match="took over the lock"):
+        result = sweep("outer", WIDTHS, DEPTHS, RPMS, store=store, **RUN)
+    assert_bitwise_equal(result, in_memory)
 
 
 # ---------------------------------------------------------------------------------------------
