@@ -105,8 +105,9 @@ def _create(path: Path, meta: dict, configs: np.ndarray) -> None:
     """Write the group, its (empty) arrays and coordinates, and consolidate its metadata,
     which marks the creation as complete. Arrays there from an interrupted creation are
     replaced; nothing else in the directory is touched."""
+    # A copy: zarr keeps the dict it is given as the group's attributes. An interrupted
+    # creation left the same attributes (they were compared).
     group = zarr.open_group(path, mode="a", zarr_format=3, attributes=dict(meta))
-    group.attrs.put(dict(meta))  # zarr keeps (and clears on `put`) the dict it is given
     checked = dict(compressors=[Crc32cCodec()], config={"write_empty_chunks": True})
     shape, block, dims = tuple(meta["shape"]), tuple(meta["chunk_shape"]), _dims(meta)
     for key in stored_keys(meta):
