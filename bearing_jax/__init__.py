@@ -39,6 +39,8 @@ from .solver import RK4 as RK4
 from .solver import AbstractSolver as AbstractSolver
 from .solver import Diffrax as Diffrax
 from .sweep import SweepResult as SweepResult
+from .sweep import SweepStoreError as SweepStoreError
+from .sweep import SweepStoreWarning as SweepStoreWarning
 from .sweep import load_sweep as load_sweep
 from .sweep import sweep as sweep
 

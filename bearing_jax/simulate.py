@@ -291,7 +291,7 @@ def _prepare(
     n_internal = first + oversample * (n_out - 1) + guard + 1
 
     model = BearingModel.build(defect, rpm, geometry, params)
-    pending = _check_model(model)
+    pending = check_model(model)
     _batch_size(model)
     # Every physical float becomes an array, so it is traced: no recompilation when a width,
     # depth or speed changes.
@@ -343,7 +343,7 @@ def _batch_size(model: BearingModel) -> int | None:
     return next(iter(shapes))[0]
 
 
-def _check_model(model: BearingModel) -> Pending:
+def check_model(model: BearingModel) -> Pending:
     """Check the model's physics (`_checks.check`): a ValueError now for a concrete value out
     of range; the conditions of traced ones, for `_checks.raise_if` on the result."""
     g, defect, p = model.geometry, model.defect, model.params

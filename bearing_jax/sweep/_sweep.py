@@ -23,7 +23,7 @@ from ..defects import AbstractDefect
 from ..geometry import BearingGeometry
 from ..geometry import bearing as _geometry
 from ..model import BearingModel, ModelParameters
-from ..simulate import DEFAULT_STEP_DEG, _check_model
+from ..simulate import DEFAULT_STEP_DEG, check_model
 from . import _legacy, _store
 from ._errors import SweepStoreError, SweepStoreWarning
 from ._features import check_record
@@ -129,7 +129,7 @@ def _plan(
         ModelParameters() if params is None else params,
     )
     # The simulator's checks of every configuration's physics (the run skips them: traced).
-    _check_model(BearingModel.build(cls(*configs[:, :2].T), configs[:, 2], geometry, params))
+    check_model(BearingModel.build(cls(*configs[:, :2].T), configs[:, 2], geometry, params))
     chunk_size = _chunk_size(chunk_size, store, len(devices))
     layout = Layout.of(shape, chunk_size)
     step_rpm = float(configs[:, 2].max())
