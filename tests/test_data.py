@@ -196,13 +196,22 @@ def test_mat_unknown_record_needs_fs(tmp_path):
         load_recording(path)
     rec = load_recording(path, fs=25600.0, rpm=1500.0)
     assert rec.record == 999 and rec.fs == 25600.0 and rec.rpm == 1500.0
-    assert rec.info == {"variable": "X999_DE_time"}
+    assert rec.info == {
+        "variable": "X999_DE_time",
+        "fs_source": "given",
+        "rpm_source": "given",
+        "warnings": [],
+    }
 
 
-def test_mat_without_cwru_variables(tmp_path):
+def test_mat_without_cwru_variables_is_any_layout(tmp_path):
+    # No X<nnn>_*_time variable: not a CWRU record, so the catalog (which knows a 105) is not
+    # consulted for its sample rate.
     path = _mat(tmp_path / "105.mat", data=_tone())
-    with pytest.raises(RecordingError, match="no CWRU X<nnn>_<DE|FE|BA>_time variable.*data"):
+    with pytest.raises(RecordingError, match=r"no sample rate.*data \(1x4096 float64\)"):
         load_recording(path)
+    rec = load_recording(path, fs=5000.0)
+    assert rec.record is None and rec.info["variable"] == "data" and rec.fs == 5000.0
 
 
 def test_mat_truncated_file(tmp_path):
@@ -241,12 +250,11 @@ def test_npz_round_trip(tmp_path):
 def test_npz_without_fs(tmp_path):
     path = tmp_path / "nofs.npz"
     np.savez(path, signal=_tone())
-    with pytest.raises(RecordingError, match=r"nofs\.npz: no 'fs' array.*fs="):
+    with pytest.raises(RecordingError, match=r"nofs\.npz: no sample rate.*fs="):
         load_recording(path)
     assert load_recording(path, fs=8000.0).fs == 8000.0
-    np.savez(path, data=_tone(), fs=1.0)
-    with pytest.raises(RecordingError, match=r"no 'signal' array \(arrays: data, fs\)"):
-        load_recording(path)
+    np.savez(path, data=_tone(), fs=1.0)  # no "signal": the only signal-like array is read
+    assert load_recording(path).info["variable"] == "data"
 
 
 class _Trap:
@@ -283,16 +291,18 @@ def test_wav_round_trip(tmp_path):
     right = np.round(-0.5 * x * 32767).astype(np.int16)
     path = tmp_path / "stereo.wav"
     scipy.io.wavfile.write(path, 44100, np.stack([left, right], axis=1))
-    rec = load_recording(path)
+    with pytest.raises(RecordingError, match=r"stereo\.wav: .*holds 2 channels.*index 0-1"):
+        load_recording(path)
+    rec = load_recording(path, channel=0)
     assert rec.fs == 44100.0 and rec.channel == "0" and rec.units == "full scale"
     np.testing.assert_allclose(rec.signal, x, atol=1 / 32767)
     for channel in (1, "1", np.int64(1)):
         np.testing.assert_allclose(
             load_recording(path, channel=channel).signal, -0.5 * x, atol=1 / 32767
         )
-    with pytest.raises(RecordingError, match="channel 2 out of range; the file has 2"):
+    with pytest.raises(RecordingError, match="channel 2 is not an index 0-1 of the file's 2"):
         load_recording(path, channel=2)
-    with pytest.raises(RecordingError, match="must be a column index"):
+    with pytest.raises(RecordingError, match="'FE' is not an index 0-1"):
         load_recording(path, channel="FE")
 
     mono = tmp_path / "mono.wav"
@@ -335,13 +345,13 @@ def test_csv_needs_fs_and_one_column(tmp_path):
         load_recording(csv)
     two = tmp_path / "two.csv"
     np.savetxt(two, np.stack([_tone(), _tone()], axis=1), delimiter=",")
-    with pytest.raises(RecordingError, match="expected one numeric column, found 2"):
+    with pytest.raises(RecordingError, match=r"2 columns \(0, 1\): pass channel="):
         load_recording(two, fs=1.0)
     bad = tmp_path / "bad.csv"
     bad.write_text("x\n" + "1.0\n" * 100 + "oops\n")
     with pytest.raises(RecordingError, match=r"bad\.csv: unparsable numeric column"):
         load_recording(bad, fs=1.0)
-    with pytest.raises(RecordingError, match="has one channel"):
+    with pytest.raises(RecordingError, match="'FE' is neither a column index 0-0 nor"):
         load_recording(csv, fs=1.0, channel="FE")
 
 
@@ -385,13 +395,13 @@ BAD_FILES = [
         "matrix.npz",
         lambda p: np.savez(p, signal=np.ones((100, 2)), fs=1.0),
         {},
-        r"1-D after squeezing, got shape \(100, 2\)",
+        r"signal \(100x2\) holds 2 channels: pass channel=",
     ),
     (
         "complex.npz",
         lambda p: np.savez(p, signal=np.ones(100, complex), fs=1.0),
         {},
-        "real numbers",
+        "'signal' is 100 complex, not real numbers",
     ),
     ("zerofs.npz", lambda p: np.savez(p, signal=_tone(), fs=0.0), {}, "fs must be a positive"),
     ("fsarray.npz", lambda p: np.savez(p, signal=_tone(), fs=[1.0, 2.0]), {}, "'fs' must be a"),
@@ -527,6 +537,8 @@ def test_data_module_stands_alone():
         "collections",
         "csv",
         "dataclasses",
+        "h5py",
+        "math",
         "numpy",
         "os",
         "pathlib",
@@ -534,4 +546,5 @@ def test_data_module_stands_alone():
         "scipy",
         "types",
         "typing",
+        "warnings",
     }, imported
