@@ -42,6 +42,7 @@ import dataclasses
 import math
 import os
 import re
+import struct
 import types
 import warnings as warnings_module
 from collections.abc import Mapping
@@ -104,7 +105,8 @@ class Recording:
         info: catalog facts (for CWRU: fault, diameter_in, load_hp, location, bearing, ...);
             from `load_recording` also "variable" (the array read, or None), "fs_source" and
             "rpm_source" ("given", "variable NAME", "file header", "CWRU catalog (record N)";
-            None where there is no rpm) and "warnings" (given values that contradict the file).
+            None where there is no rpm), "warnings" (given values that contradict the file)
+            and, for a `.mat` or `.npz` of any layout, "numbers" (its single-number variables).
 
     The signal must hold at least `MIN_SAMPLES` finite samples, not all equal, whose largest
     magnitude is a normal float64 (a subnormal peak means the samples have lost precision).
@@ -821,6 +823,7 @@ def _from_variables(
         "rpm", request.rpm, stored_rpm, rpm_source, f"the file's {rpm_source} says", warnings
     )
     info = _provenance(name, fs_source, rpm_source, warnings)
+    info["numbers"] = {n: float(a.reshape(-1)[0]) for n, a in arrays.items() if a.size == 1}
     return Recording(signal, fs, rpm, channel, str(path), units=units, info=info)
 
 
@@ -1048,6 +1051,12 @@ def _load_wav(path: Path, request: _Request) -> Recording:
     for warning in caught:
         if any(text in str(warning.message) for text in _WAV_TRUNCATED):
             raise RecordingError(f"{path}: truncated .wav file ({warning.message})")
+    declared, held = _wav_data_bytes(path)
+    if declared > held:
+        raise RecordingError(
+            f"{path}: truncated .wav file: its data chunk declares {declared} bytes, the file "
+            f"holds {held}"
+        )
     columns = 1 if data.ndim == 1 else data.shape[1]
     if request.channel is None:
         if columns != 1:
@@ -1077,6 +1086,28 @@ def _load_wav(path: Path, request: _Request) -> Recording:
         units="full scale",
         info=_provenance(None, fs_source, "given" if request.rpm is not None else None, warnings),
     )
+
+
+_RF64_SIZE = 0xFFFFFFFF  # an RF64 chunk size, whose real value sits in the ds64 chunk
+
+
+def _wav_data_bytes(path: Path) -> tuple[int, int]:
+    """The size its data chunk declares and the bytes the file holds after that chunk's
+    header ((0, 0) where the RIFF chunks cannot be walked: the reader has judged the file)."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(4)
+        order = ">" if head == b"RIFX" else "<"
+        offset = 12
+        while offset + 8 <= size:
+            f.seek(offset)
+            chunk, length = struct.unpack(order + "4sI", f.read(8))
+            if chunk == b"data":
+                if length == _RF64_SIZE:
+                    return 0, 0
+                return length, size - offset - 8
+            offset += 8 + length + (length & 1)
+    return 0, 0
 
 
 def _full_scale(path: Path, samples: np.ndarray) -> np.ndarray:

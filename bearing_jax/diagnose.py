@@ -300,12 +300,30 @@ def _checked_signal(signal, fs: float, rpm: float) -> np.ndarray:
             f"least {need} ({MIN_REVOLUTIONS:g} shaft revolutions at {rpm:g} rpm, and at "
             f"least {MIN_SAMPLES} samples)"
         )
-    if np.ptp(x) == 0:
+    x = _normalised(x)
+    if x.min() == x.max():
         raise ValueError("signal is constant: nothing to diagnose")
     # Cut to a multiple of a power of two (dropping < 1/32 of the samples), so that records
     # of similar lengths share compiled kurtograms and spectra.
     block = 2 ** max(0, int(math.log2(x.size)) - 5)
     return x[: x.size - x.size % block]
+
+
+def _normalised(x: np.ndarray) -> np.ndarray:
+    """`x` scaled by a power of two to a peak in [0.5, 1): exact (only the exponents change),
+    so the diagnosis is the same, and its squares and fourth powers (envelopes, kurtosis) can
+    neither overflow (a peak of 1e300) nor underflow. An all-zero or subnormal signal (largest
+    magnitude below the smallest normal float64, so the samples have lost precision) is
+    refused."""
+    peak = float(np.max(np.abs(x)))
+    if peak == 0.0:
+        raise ValueError("signal is all zeros: nothing to diagnose")
+    if peak < np.finfo(np.float64).tiny:
+        raise ValueError(
+            f"signal is subnormal (largest magnitude {peak:.3g}, below "
+            f"{np.finfo(np.float64).tiny:.3g}): its samples have lost precision; rescale it"
+        )
+    return np.ldexp(x, -np.frexp(peak)[1])
 
 
 @float64_by_default
@@ -323,7 +341,8 @@ def diagnose(
     """Diagnose a bearing fault from one vibration channel (method: module docstring).
 
     Args:
-        signal: 1-D samples in any units (m/s^2, g, full scale): the diagnosis is scale-free.
+        signal: 1-D samples in any units (m/s^2, g, full scale): the diagnosis is scale-free
+            (the signal is first scaled by a power of two to a peak near 1, which is exact).
         fs: sample rate (Hz).
         rpm: nominal shaft speed (rev/min).
         bearing: geometry preset ("6205", "paper", "6203") or a `BearingGeometry`.
@@ -337,7 +356,8 @@ def diagnose(
         A `Diagnosis`; `as_dict()` is its JSON form.
 
     Raises:
-        ValueError: a non-finite, constant, multi-dimensional or too short signal (fewer than
+        ValueError: a non-finite, all-zero, constant, subnormal (largest magnitude below
+            2.2e-308), multi-dimensional or too short signal (fewer than
             `MIN_REVOLUTIONS` shaft revolutions or `MIN_SAMPLES` samples); a bad `fs`, `rpm`,
             tolerance, method or `n_harmonics`; an unknown bearing; an `fs` too low for the
             fault lines at that speed.
@@ -415,13 +435,16 @@ def diagnose_recording(
 ) -> Diagnosis:
     """`diagnose` a `bearing_jax.data.Recording`: its signal and fs, and its rpm unless `rpm`
     is given (ValueError if neither gives a speed). Other keyword arguments go to
-    `diagnose`."""
+    `diagnose`; its ValueErrors name the recording's file."""
+    where = getattr(recording, "source", "") or "the recording"
     if rpm is None:
         rpm = getattr(recording, "rpm", None)
     if rpm is None:
-        where = getattr(recording, "source", "") or "the recording"
         raise ValueError(f"{where} stores no shaft speed: pass rpm= (rev/min)")
-    return diagnose(recording.signal, recording.fs, rpm, bearing=bearing, **kwargs)
+    try:
+        return diagnose(recording.signal, recording.fs, rpm, bearing=bearing, **kwargs)
+    except ValueError as err:
+        raise ValueError(f"{where}: {err}") from err
 
 
 # ---------------------------------------------------------------------------------------------

@@ -544,6 +544,7 @@ def test_data_module_stands_alone():
         "pathlib",
         "re",
         "scipy",
+        "struct",
         "types",
         "typing",
         "warnings",

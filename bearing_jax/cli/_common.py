@@ -156,29 +156,69 @@ def check_output_file(option: str, path: str | os.PathLike) -> Path:
 
 
 def load_fault_channel(
-    path, channel: str | None, fs: float | None, rpm: float | None, *, quiet: bool
+    path,
+    channel: str | None,
+    fs: float | None,
+    rpm: float | None,
+    *,
+    quiet: bool,
+    variable: str | None = None,
+    fs_variable: str | None = None,
+    rpm_variable: str | None = None,
+    shaft_hz_variable: str | None = None,
 ):
     """Load `channel` of a recording (`bearing_jax.data.load_recording`); by default the sensor
     at the faulty bearing: DE, or FE for a CWRU fan-end fault record, whose DE sensor sits at
-    the healthy drive-end bearing."""
+    the healthy drive-end bearing. Says on stderr which variable gave the signal, fs and rpm of
+    a file of any layout, and warns of a given fs or rpm the file or the catalog contradicts."""
     from ..data import load_recording
 
-    recording = load_recording(path, channel=channel or "DE", fs=fs, rpm=rpm)
-    if channel is None and recording.info.get("fault_end") == "fan":
+    options = dict(
+        variable=variable,
+        fs=fs,
+        rpm=rpm,
+        fs_variable=fs_variable,
+        rpm_variable=rpm_variable,
+        shaft_hz_variable=shaft_hz_variable,
+    )
+    recording = load_recording(path, channel=channel, **options)
+    if channel is None and variable is None and recording.info.get("fault_end") == "fan":
         note(
             "note: the CWRU catalog puts this record's fault in the fan-end bearing: reading its"
             " FE channel (--channel to choose)",
             quiet=quiet,
         )
-        recording = load_recording(path, channel="FE", fs=fs, rpm=rpm)
+        recording = load_recording(path, channel="FE", **options)
+    for message in _source_notes(recording):
+        note(f"note: {message}", quiet=quiet)
+    for message in recording.warnings:
+        note(f"warning: {message}")
     return recording
 
 
-CHANNELS = ("DE", "FE", "BA")
+_STANDARD_NAMES = (None, "signal", "fs", "rpm")  # the simulator's .npz: nothing to say
+
+
+def _source_notes(recording) -> list[str]:
+    """Where the signal, fs and rpm of a file of any layout came from (not for CWRU records)."""
+    if recording.record is not None:
+        return []
+    info = recording.info
+    notes = []
+    if info.get("variable") not in _STANDARD_NAMES:
+        notes.append(f"signal from variable {info['variable']}")
+    for quantity, value, unit in (("fs", recording.fs, "Hz"), ("rpm", recording.rpm, "rpm")):
+        source = info.get(f"{quantity}_source") or ""
+        name = source.removeprefix("variable ")
+        if source.startswith("variable ") and name not in _STANDARD_NAMES:
+            notes.append(f"{quantity} {value:g} {unit} from variable {name}")
+    return notes
 
 
 def add_recording_arguments(p: argparse.ArgumentParser) -> None:
-    """The recording a subcommand reads: FILE, --rpm, --fs, --bearing and --channel."""
+    """The recording a subcommand reads: FILE, --rpm, --fs, --bearing, --channel and the
+    variables of a .mat/.npz file (--variable, --fs-variable, --rpm-variable,
+    --shaft-hz-variable)."""
     from ..geometry import BEARINGS
 
     p.add_argument("file", metavar="FILE", help="recording: .mat, .npz, .wav, .csv or .txt")
@@ -193,9 +233,29 @@ def add_recording_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--channel",
-        choices=CHANNELS,
-        type=str.upper,
-        help="CWRU channel: DE drive end, FE fan end, BA base (default: the faulty bearing's end)",
+        metavar="CH",
+        help="DE, FE or BA of a CWRU record (default: the faulty bearing's end); the index of a "
+        ".wav channel or of a 2-D array's row/column (its long axis is time); a CSV column's "
+        "index or header name",
+    )
+    p.add_argument(
+        "--variable",
+        metavar="NAME",
+        help=".mat/.npz variable holding the signal, struct fields as a.b (default: the only "
+        "numeric array)",
+    )
+    p.add_argument(
+        "--fs-variable",
+        metavar="NAME",
+        help=".mat/.npz variable holding the sample rate in Hz (default: one named fs, sr, ...)",
+    )
+    p.add_argument(
+        "--rpm-variable", metavar="NAME", help=".mat/.npz variable holding the speed in rev/min"
+    )
+    p.add_argument(
+        "--shaft-hz-variable",
+        metavar="NAME",
+        help=".mat/.npz variable holding the shaft rate in Hz (e.g. MFPT's bearing.rate)",
     )
 
 
@@ -205,12 +265,39 @@ def open_recording(args: argparse.Namespace, *, quiet: bool):
     `bearing` and `unknown` as `catalog_bearing` gives them."""
     check_positive("--rpm", args.rpm)
     check_positive("--fs", args.fs)
-    recording = load_fault_channel(args.file, args.channel, args.fs, args.rpm, quiet=quiet)
+    for one, other in (
+        ("--fs", "--fs-variable"),
+        ("--rpm", "--rpm-variable"),
+        ("--rpm", "--shaft-hz-variable"),
+        ("--rpm-variable", "--shaft-hz-variable"),
+    ):
+        if _option(args, one) is not None and _option(args, other) is not None:
+            raise UsageError(f"{one} and {other} both give the same quantity: pass one")
+    recording = load_fault_channel(
+        args.file,
+        args.channel,
+        args.fs,
+        args.rpm,
+        quiet=quiet,
+        variable=args.variable,
+        fs_variable=args.fs_variable,
+        rpm_variable=args.rpm_variable,
+        shaft_hz_variable=args.shaft_hz_variable,
+    )
     rpm = args.rpm if args.rpm is not None else recording.rpm
     if rpm is None:
-        raise UsageError(f"{args.file}: the file stores no shaft speed: pass --rpm (rev/min)")
+        numbers = recording.info.get("numbers") or {}
+        hint = ""
+        if numbers:
+            listed = ", ".join(f"{name} = {value:g}" for name, value in numbers.items())
+            hint = f", or --rpm-variable / --shaft-hz-variable naming one of {listed}"
+        raise UsageError(f"{args.file}: the file stores no shaft speed: pass --rpm (rev/min){hint}")
     bearing, unknown = catalog_bearing(args.bearing, recording)
     return recording, rpm, bearing, unknown
+
+
+def _option(args: argparse.Namespace, option: str):
+    return getattr(args, option.removeprefix("--").replace("-", "_"))
 
 
 def catalog_bearing(bearing: str | None, recording) -> tuple[str, str | None]:

@@ -4,8 +4,11 @@ Says which bearing fault (none, outer, inner, ball) one vibration channel shows:
 band, squared envelope spectrum of the raw and the cepstrally pre-whitened signal, and the
 strength of each fault family's lines over a search of the shaft speed
 (`bearing_jax.diagnose.diagnose`). Prints a table, or with `--json` exactly one JSON object
-`{fault, confidence, rpm, fs, band_hz, lines: [{name, hz, prominence_db}]}` on stdout.
-Messages go to stderr; a bad file or value exits 2 with `bearing-jax: error: ...`.
+`{fault, confidence, rpm, fs, band_hz, lines: [{name, hz, prominence_db}], recording: {file,
+record, variable, channel, fs, fs_source, rpm, rpm_source, units, samples}, warnings: [...]}`
+on stdout. Messages go to stderr: which variable gave the signal, fs and rpm of a file of any
+layout, and a warning where --fs or --rpm departs from the file's or the CWRU catalog's (also
+in `warnings`). A bad file or value exits 2 with `bearing-jax: error: ...`.
 """
 
 from __future__ import annotations
@@ -24,8 +27,11 @@ from ._common import (
 )
 
 EPILOG = (
-    "Files: CWRU .mat (fs from the record number), .npz (signal, fs, rpm), .wav, .csv/.txt (one "
-    "column; needs --fs). Exit codes: 0 diagnosed (whatever the fault), 2 bad file or option."
+    "Files: CWRU .mat (fs from the record number); .mat of any layout, v7.3 included, and .npz "
+    "(--variable, else the only numeric array; fs and rpm from --fs/--rpm, --fs-variable/"
+    "--rpm-variable/--shaft-hz-variable, else variables named fs, sr, rpm, ...); .wav; "
+    ".csv/.txt (--channel picks a column; needs --fs). Exit codes: 0 diagnosed (whatever the "
+    "fault), 2 bad file or option."
 )
 
 
@@ -71,7 +77,8 @@ def _run(args: argparse.Namespace) -> int:
         plot_diagnosis(recording.signal, recording.fs, diagnosis, plot_path, units=units)
         note(f"figure saved to {plot_path}")
     if args.json:
-        print_json(diagnosis.as_dict())
+        described = {"recording": recording.describe(), "warnings": list(recording.warnings)}
+        print_json(diagnosis.as_dict() | described)
     else:
         _print_table(args.file, recording, diagnosis)
     return 0
@@ -86,6 +93,13 @@ def _print_table(file: str, recording, diagnosis) -> None:
         f"  speed       {diagnosis.rpm:.1f} rpm (given {diagnosis.rpm_given:g}), "
         f"bearing {diagnosis.bearing}, fs {diagnosis.fs:g} Hz"
     )
+    info = recording.info
+    read = [f"fs from {info.get('fs_source') or 'the file'}"]
+    if info.get("rpm_source"):
+        read.append(f"rpm from {info['rpm_source']}")
+    if info.get("variable"):
+        read.insert(0, f"variable {info['variable']}")
+    print(f"  read        {'; '.join(read)}")
     lo, hi = diagnosis.band_hz
     print(f"  band        {lo:.0f}-{hi:.0f} Hz of the {diagnosis.view}")
     evidence = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.evidence_db.items())
