@@ -47,6 +47,7 @@ EXPECTED = {
     234: "outer",
 }
 JSON_KEYS = {"fault", "confidence", "rpm", "fs", "band_hz", "lines"}
+CLI_JSON_KEYS = JSON_KEYS | {"recording", "warnings"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -132,6 +133,19 @@ def test_scale_free_and_json_form():
     assert all(set(line) == {"name", "hz", "prominence_db"} for line in out["lines"])
     assert [line["name"] for line in out["lines"][:3]] == ["BPFO", "2BPFO", "3BPFO"]
     json.dumps(out, allow_nan=False)
+
+
+def test_extreme_scales_normalised_exactly_or_refused():
+    # A power-of-two normalisation makes 1e300 (whose squares overflow) diagnose exactly as
+    # the unscaled signal; a subnormal signal has lost precision and is refused.
+    x = impacts(FREQS["bpfo"], duration=2.0)
+    reference = diagnose(x, FS, RPM)
+    assert reference.fault == "outer"
+    assert diagnose(1e300 * x, FS, RPM).as_dict() == reference.as_dict()
+    with pytest.raises(ValueError, match=r"signal is subnormal \(largest magnitude 1"):
+        diagnose(1e-310 * x / np.max(np.abs(x)), FS, RPM)
+    with pytest.raises(ValueError, match="all zeros"):
+        diagnose(np.zeros(24_000), FS, RPM)
 
 
 def test_shaft_harmonics_are_not_ball_lines_on_the_6203():
@@ -268,9 +282,49 @@ def cli(argv) -> int:
 def test_cli_json_on_cwru(cwru_dir, cwru, record, capsys):
     assert cli(["diagnose", str(Path(cwru_dir) / f"{record}.mat"), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == JSON_KEYS
-    assert out == cwru[record][1].as_dict()
+    assert set(out) == CLI_JSON_KEYS
+    assert {k: out[k] for k in JSON_KEYS} == cwru[record][1].as_dict()
     assert out["fault"] == EXPECTED[record]
+    assert out["warnings"] == []
+    assert out["recording"]["variable"] == f"X{record:03d}_DE_time"
+    assert out["recording"]["fs_source"] == f"CWRU catalog (record {record})"
+
+
+def test_cli_fs_override_contradicting_the_catalog(cwru_dir, capsys):
+    # CWRU's catalog says 12 kHz: at ten times that, the lines are where no fault is (exit 0,
+    # no fault), and the departure is warned on stderr and in the JSON.
+    path = Path(cwru_dir) / "132.mat"
+    assert cli(["diagnose", str(path), "--fs", "120000", "--json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["fault"] == "none" and out["fs"] == 120000.0
+    (warning,) = out["warnings"]
+    assert "fs 120000 Hz departs from the 12000 Hz the CWRU catalog says" in warning
+    assert f"warning: {warning}" in captured.err
+    assert out["recording"]["fs_source"] == "given"
+
+
+def test_cli_overrides_and_scales_of_a_file_storing_fs(tmp_path, capsys):
+    x = impacts(FREQS["bpfo"], duration=2.0)
+    path = tmp_path / "rec.npz"
+    np.savez(path, signal=1e300 * x, fs=FS, rpm=RPM)
+    assert cli(["diagnose", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {k: out[k] for k in JSON_KEYS} == diagnose(x, FS, RPM).as_dict()
+    assert out["warnings"] == [] and out["recording"]["fs_source"] == "variable fs"
+
+    assert cli(["diagnose", str(path), "--fs", "24000", "--rpm", "1760", "--json"]) == 0
+    captured = capsys.readouterr()
+    (warning,) = json.loads(captured.out)["warnings"]  # 1760 rpm is within 2 % of 1750
+    assert "fs 24000 Hz departs from the 12000 Hz the file's variable fs says" in warning
+    assert "warning: the given fs 24000 Hz" in captured.err
+
+    tiny = tmp_path / "tiny.npz"
+    np.savez(tiny, signal=1e-310 * x / np.max(np.abs(x)), fs=FS, rpm=RPM)
+    assert cli(["diagnose", str(tiny)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith(f"bearing-jax: error: {tiny}: signal is subnormal")
+    assert captured.out == ""
 
 
 def test_cli_npz_table_plot_and_errors(tmp_path, capsys):
