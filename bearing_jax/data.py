@@ -422,13 +422,6 @@ class _Request:
     rpm_variable: str | None
     shaft_hz_variable: str | None
 
-    @property
-    def names_variables(self) -> bool:
-        return any(
-            v is not None
-            for v in (self.variable, self.fs_variable, self.rpm_variable, self.shaft_hz_variable)
-        )
-
 
 _UNITS = {"fs": "Hz", "rpm": "rpm"}
 
@@ -499,11 +492,6 @@ def _load_mat(path: Path, request: _Request) -> Recording:
     names = [entry[0] for entry in listing]
     signals, rpms = _cwru_variables(names)
     if signals and (request.variable is None or request.variable in signals.values()):
-        if request.names_variables and request.variable is None:
-            raise RecordingError(
-                f"{path}: a CWRU record stores no sample-rate or speed variable to name; pass "
-                "fs= or rpm= instead"
-            )
         return _load_cwru(path, request, names, signals, rpms)
     for name, shape, _ in listing:
         _check_size(path, name, shape)

@@ -147,6 +147,14 @@ def test_mat_picks_the_named_records_arrays(tmp_path):
     assert rec.fs == 48000.0  # the normal baseline is sampled at 48 kHz
     assert rec.info["fault"] == "none" and rec.info["variable"] == "X099_DE_time"
     np.testing.assert_array_equal(load_recording(path, channel="fe").signal, -x99)
+    # A CWRU variable named outright: its own record's catalog entry and speed.
+    rec = load_recording(path, variable="X098_DE_time")
+    np.testing.assert_array_equal(rec.signal, x98)
+    assert (rec.record, rec.rpm, rec.channel, rec.info["load_hp"]) == (98, 1772.0, "DE", 1)
+    with pytest.raises(RecordingError, match="variable= or channel=, not both"):
+        load_recording(path, variable="X098_DE_time", channel="FE")
+    with pytest.raises(RecordingError, match="CWRU record stores no sample-rate variable"):
+        load_recording(path, fs_variable="X099RPM")
 
 
 def test_mat_record_from_the_single_family_when_the_name_has_none(tmp_path):

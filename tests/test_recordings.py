@@ -125,6 +125,20 @@ def test_mat_single_unnamed_vector_and_ambiguity(tmp_path):
     assert rec.signal.size == 5000 and rec.fs == 1000.0 and rec.rpm == 600.0  # any case
 
 
+def test_mat_cells_text_and_objects_are_listed_never_read(tmp_path):
+    # scipy.io's MATLAB readers hold no pickle: cells load as arrays of arrays, and are listed.
+    path = tmp_path / "cells.mat"
+    cell = np.empty((1, 2), dtype=object)
+    cell[0, 0], cell[0, 1] = _tone(), "label"
+    scipy.io.savemat(path, {"c": cell, "x": _tone(), "ok": True, "z": _tone() * 1j, "fs": 1e3})
+    rec = load_recording(path)
+    assert rec.info["variable"] == "x" and rec.fs == 1000.0
+    with pytest.raises(RecordingError, match=r"'c' is 1x2 cell, not real numbers.*z \(1x4096"):
+        load_recording(path, variable="c")
+    with pytest.raises(RecordingError, match="'z' is 1x4096 complex, not real numbers"):
+        load_recording(path, variable="z")
+
+
 def test_mat_sample_rate_names_must_be_unambiguous(tmp_path):
     path = tmp_path / "rig.mat"
     scipy.io.savemat(
