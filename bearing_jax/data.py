@@ -487,6 +487,10 @@ def _load_mat(path: Path, request: _Request) -> Recording:
         return _from_variables(path, request, arrays, others, kind=".mat (v7.3)")
     try:
         listing = scipy.io.whosmat(str(path))
+    except NotImplementedError as err:  # a v7.3 header, but no HDF5 signature
+        raise RecordingError(
+            f"{path}: a MATLAB v7.3 header without HDF5 content: truncated or corrupted ({err})"
+        ) from err
     except Exception as err:
         raise RecordingError(f"{path}: not a readable MATLAB .mat file ({err})") from err
     names = [entry[0] for entry in listing]
@@ -553,20 +557,19 @@ def _kind_text(dtype: np.dtype) -> str:
 
 def _hdf5_variables(path: Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """The numeric arrays of a MATLAB v7.3 (HDF5) file, in MATLAB's shape (HDF5 stores them
-    transposed), struct fields (HDF5 groups) as "a.b"; cells (object references) and other
-    classes are described, never followed."""
+    transposed), struct fields (HDF5 groups) as "a.b"; cells (object references), links and
+    data stored in other files are described, never followed."""
     import h5py
 
-    arrays: dict[str, np.ndarray] = {}
-    others: dict[str, str] = {}
+    found = _Found()
     try:
         with h5py.File(path, "r") as f:
-            _walk_hdf5(path, f, "", arrays, others, 0)
+            _walk_hdf5(path, f, "", found, 0)
     except RecordingError:
         raise
     except Exception as err:
         raise RecordingError(f"{path}: cannot read: corrupted MATLAB v7.3 file ({err})") from err
-    return arrays, others
+    return found.arrays, found.others
 
 
 def _matlab_class(obj) -> str:
@@ -574,32 +577,52 @@ def _matlab_class(obj) -> str:
     return value.decode("ascii", "replace") if isinstance(value, bytes) else str(value)
 
 
-def _walk_hdf5(path: Path, group, prefix: str, arrays: dict, others: dict, depth: int) -> None:
+_MAX_OBJECTS = 2_000  # HDF5 objects visited at most (hard links can make cycles)
+
+
+@dataclasses.dataclass
+class _Found:
+    """What a walk through an HDF5 file has found: numeric arrays, descriptions of the rest,
+    and the number of objects visited."""
+
+    arrays: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    others: dict[str, str] = dataclasses.field(default_factory=dict)
+    visited: int = 0
+
+
+def _walk_hdf5(path: Path, group, prefix: str, found: _Found, depth: int) -> None:
     import h5py
 
     for key in group:
         if key.startswith("#"):  # "#refs#", "#subsystem#": MATLAB's own storage
             continue
+        found.visited += 1
+        if found.visited > _MAX_OBJECTS:
+            raise RecordingError(f"{path}: more than {_MAX_OBJECTS} HDF5 objects: not read")
         name = prefix + key
-        obj = group.get(key)
-        matlab_class = _matlab_class(obj) if obj is not None else ""
+        if not isinstance(group.get(key, getlink=True), h5py.HardLink):
+            found.others[name] = "link"  # soft and external links are not followed
+            continue
+        obj = group[key]
+        matlab_class = _matlab_class(obj)
         if isinstance(obj, h5py.Group):
             if matlab_class in ("", "struct") and depth < _MAX_DEPTH and not _sparse(obj):
-                _walk_hdf5(path, obj, name + ".", arrays, others, depth + 1)
+                _walk_hdf5(path, obj, name + ".", found, depth + 1)
             else:
-                others[name] = matlab_class or "group"
+                found.others[name] = matlab_class or "group"
         elif isinstance(obj, h5py.Dataset):
-            if (
+            if obj.external or obj.is_virtual:  # data in other files: never read
+                found.others[name] = "data stored outside the file"
+            elif (
                 obj.dtype.kind not in "iuf"
                 or matlab_class in ("char", "logical", "cell")
                 or obj.attrs.get("MATLAB_empty", 0)
             ):
-                others[name] = f"{_shape_text(obj.shape[::-1])} {matlab_class or obj.dtype}"
-                continue
-            _check_size(path, name, obj.shape[::-1])
-            arrays[name] = np.asarray(obj[()]).T
-        else:
-            others[name] = "link"
+                shape = _shape_text(obj.shape[::-1])
+                found.others[name] = f"{shape} {matlab_class or obj.dtype}"
+            else:
+                _check_size(path, name, obj.shape[::-1])
+                found.arrays[name] = np.asarray(obj[()]).T
 
 
 def _sparse(group) -> bool:

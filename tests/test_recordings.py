@@ -177,6 +177,13 @@ def test_mat_v73_hdf5(tmp_path):
     }
     with pytest.raises(RecordingError, match=r"'operator' is 1x2 char, not real numbers.*notes"):
         load_recording(path, variable="operator")
+    cut = tmp_path / "cut.mat"
+    cut.write_bytes(path.read_bytes()[:300])  # the MATLAB header, no HDF5 signature left
+    with pytest.raises(RecordingError, match=r"cut\.mat: a MATLAB v7.3 header without HDF5"):
+        load_recording(cut)
+    cut.write_bytes(path.read_bytes()[:3000])
+    with pytest.raises(RecordingError, match=r"cut\.mat: cannot read: corrupted MATLAB v7.3"):
+        load_recording(cut)
 
 
 def test_mat_v73_huge_dataset_refused_unread(tmp_path):
@@ -185,6 +192,32 @@ def test_mat_v73_huge_dataset_refused_unread(tmp_path):
         f.create_dataset("x", shape=(1, 2 * MAX_SAMPLES), dtype="f8", chunks=(1, 1024))
     with pytest.raises(RecordingError, match=r"huge\.mat: x declares .* more than"):
         load_recording(path, fs=1.0)
+
+
+def test_mat_v73_links_and_external_data_are_not_followed(tmp_path):
+    secret = tmp_path / "secret.bin"
+    secret.write_bytes(np.arange(N, dtype="<f8").tobytes())
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as f:
+        f["y"] = _tone()
+    path = tmp_path / "links.mat"
+    with h5py.File(path, "w") as f:
+        f.create_dataset("ext", shape=(N,), dtype="<f8", external=[(str(secret), 0, 8 * N)])
+        f["outside"] = h5py.ExternalLink(str(other), "/y")
+        f["alias"] = h5py.SoftLink("/ext")
+        loop = f.create_group("loop")
+        for i in range(20):
+            loop[f"again{i}"] = loop  # hard links in a cycle: 20^8 paths, walked up to a bound
+    with pytest.raises(RecordingError) as caught:
+        load_recording(path, fs=1.0)
+    assert "more than 2000 HDF5 objects" in str(caught.value)
+    with h5py.File(path, "a") as f:
+        del f["loop"]
+    with pytest.raises(RecordingError) as caught:
+        load_recording(path, fs=1.0)
+    message = str(caught.value)
+    assert "no numeric arrays" in message
+    assert "alias (link), ext (data stored outside the file), outside (link)" in message
 
 
 @pytest.mark.parametrize("orientation", ["rows", "columns"])
