@@ -293,7 +293,8 @@ def _checked_signal(signal, fs: float, rpm: float) -> np.ndarray:
         raise ValueError(
             f"signal has {bad.size} non-finite samples (NaN or inf), the first at {bad[0]}"
         )
-    need = max(MIN_SAMPLES, math.ceil(MIN_REVOLUTIONS * 60.0 / rpm * fs))
+    revolutions = MIN_REVOLUTIONS * 60.0 / rpm * fs  # samples; inf for a denormal rpm
+    need = max(MIN_SAMPLES, math.ceil(revolutions)) if math.isfinite(revolutions) else math.inf
     if x.size < need:
         raise ValueError(
             f"signal too short: {x.size} samples ({x.size / fs:.3g} s); diagnosis needs at "

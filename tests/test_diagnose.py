@@ -182,6 +182,7 @@ def test_exact_speed_and_single_view():
         (np.random.default_rng(0).standard_normal(2_000), {}, "too short"),
         (np.random.default_rng(0).standard_normal(24_000), {"bearing": "6306"}, "unknown bearing"),
         (np.random.default_rng(0).standard_normal(24_000), {"rpm": -5.0}, "rpm"),
+        (np.random.default_rng(0).standard_normal(24_000), {"rpm": 5e-324}, "too short"),
         (np.random.default_rng(0).standard_normal(24_000), {"fs": 0.0}, "fs"),
         (np.random.default_rng(0).standard_normal(24_000), {"fs": 800.0}, "too low"),
         (np.random.default_rng(0).standard_normal(24_000), {"method": "x"}, "method"),

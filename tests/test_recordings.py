@@ -517,7 +517,7 @@ _MAGIC = {
 )
 @given(data=st.data())
 def test_untrusted_files_exit_2_naming_the_file(tmp_path, capsys, data):
-    case = data.draw(st.sampled_from(["random", "magic", "truncated", "bad"]))
+    case = data.draw(st.sampled_from(["random", "magic", "truncated", "flipped", "bad"]))
     if case == "random":
         suffix = data.draw(st.sampled_from(_EXTENSIONS))
         content = data.draw(st.binary(min_size=1, max_size=600))
@@ -525,12 +525,18 @@ def test_untrusted_files_exit_2_naming_the_file(tmp_path, capsys, data):
         kind = data.draw(st.sampled_from(sorted(_MAGIC)))
         suffix = ".mat" if kind == ".mat73" else kind
         content = _MAGIC[kind] + data.draw(st.binary(max_size=600))
-    elif case == "truncated":
+    elif case in ("truncated", "flipped"):
         files = _valid_files(tmp_path)
         kind = data.draw(st.sampled_from(sorted(files)))
         suffix = ".mat" if kind == ".mat73" else kind
         whole = files[kind]
-        content = whole[: data.draw(st.integers(1, len(whole)))]
+        if case == "truncated":
+            content = whole[: data.draw(st.integers(1, len(whole)))]
+        else:  # a few bytes overwritten anywhere, headers included
+            content = bytearray(whole)
+            for _ in range(data.draw(st.integers(1, 8))):
+                content[data.draw(st.integers(0, len(whole) - 1))] = data.draw(st.integers(0, 255))
+            content = bytes(content)
     else:
         bad = _bad_contents(_tone(200))
         name = data.draw(st.sampled_from(sorted(bad)))
