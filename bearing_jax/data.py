@@ -483,8 +483,7 @@ def _is_hdf5(path: Path) -> bool:
 
 def _load_mat(path: Path, request: _Request) -> Recording:
     if _is_hdf5(path):
-        arrays, others = _hdf5_variables(path)
-        return _from_variables(path, request, arrays, others, kind=".mat (v7.3)")
+        return _load_hdf5(path, request)
     try:
         listing = scipy.io.whosmat(str(path))
     except NotImplementedError as err:  # a v7.3 header, but no HDF5 signature
@@ -555,21 +554,35 @@ def _kind_text(dtype: np.dtype) -> str:
     )
 
 
-def _hdf5_variables(path: Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """The numeric arrays of a MATLAB v7.3 (HDF5) file, in MATLAB's shape (HDF5 stores them
-    transposed), struct fields (HDF5 groups) as "a.b"; cells (object references), links and
-    data stored in other files are described, never followed."""
+def _load_hdf5(path: Path, request: _Request) -> Recording:
+    """A MATLAB v7.3 (HDF5) file's recording: its numeric arrays in MATLAB's shape (HDF5 stores
+    them transposed), struct fields (HDF5 groups) as "a.b", read only where used; cells
+    (object references), links and data stored in other files are described, never
+    followed."""
     import h5py
 
     found = _Found()
     try:
         with h5py.File(path, "r") as f:
             _walk_hdf5(path, f, "", found, 0)
-    except RecordingError:
+            return _from_variables(path, request, found.arrays, found.others, kind=".mat (v7.3)")
+    except (RecordingError, MemoryError):
         raise
     except Exception as err:
         raise RecordingError(f"{path}: cannot read: corrupted MATLAB v7.3 file ({err})") from err
-    return found.arrays, found.others
+
+
+class _Stored:
+    """An HDF5 dataset standing for the array MATLAB saved (its transpose), read on use."""
+
+    def __init__(self, dataset):
+        self.dataset = dataset
+        self.shape = tuple(dataset.shape[::-1])
+        self.dtype = dataset.dtype
+        self.size = int(dataset.size)
+
+    def __array__(self, dtype=None, copy=None):
+        return np.asarray(self.dataset[()], dtype=dtype).T
 
 
 def _matlab_class(obj) -> str:
@@ -585,7 +598,7 @@ class _Found:
     """What a walk through an HDF5 file has found: numeric arrays, descriptions of the rest,
     and the number of objects visited."""
 
-    arrays: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    arrays: dict[str, _Stored] = dataclasses.field(default_factory=dict)
     others: dict[str, str] = dataclasses.field(default_factory=dict)
     visited: int = 0
 
@@ -622,7 +635,7 @@ def _walk_hdf5(path: Path, group, prefix: str, found: _Found, depth: int) -> Non
                 found.others[name] = f"{shape} {matlab_class or obj.dtype}"
             else:
                 _check_size(path, name, obj.shape[::-1])
-                found.arrays[name] = np.asarray(obj[()]).T
+                found.arrays[name] = _Stored(obj)
 
 
 def _sparse(group) -> bool:
@@ -762,15 +775,20 @@ def _shape_text(shape) -> str:
     return "x".join(str(int(n)) for n in shape) if len(shape) else "scalar"
 
 
+_MAX_LISTED = 24  # variables named in a message
+
+
 def _describe_variables(arrays: dict[str, np.ndarray], others: dict[str, str]) -> str:
     """Every variable with its shape (and a single number's value), for error messages."""
     parts = []
     for name, array in arrays.items():
         text = f"{name} ({_shape_text(array.shape)} {array.dtype}"
         if array.size == 1:
-            text += f" = {array.reshape(-1)[0]:g}"
+            text += f" = {np.asarray(array).reshape(-1)[0]:g}"
         parts.append(text + ")")
     parts += [f"{name} ({what})" for name, what in others.items()]
+    if len(parts) > _MAX_LISTED:
+        parts = [*parts[:_MAX_LISTED], f"and {len(parts) - _MAX_LISTED} more"]
     return ", ".join(parts) if parts else "none"
 
 
@@ -806,7 +824,7 @@ def _from_variables(
     elif name not in arrays:
         what = f"is {others[name]}, not real numbers" if name in others else "not found"
         raise RecordingError(f"{path}: variable {name!r} {what} (variables: {listing})")
-    signal, channel = _pick_channel(path, name, arrays[name], request.channel)
+    signal, channel = _pick_channel(path, name, np.asarray(arrays[name]), request.channel)
 
     warnings: list[str] = []
     parent = name.rpartition(".")[0]
@@ -834,7 +852,9 @@ def _from_variables(
         "rpm", request.rpm, stored_rpm, rpm_source, f"the file's {rpm_source} says", warnings
     )
     info = _provenance(name, fs_source, rpm_source, warnings)
-    info["numbers"] = {n: float(a.reshape(-1)[0]) for n, a in arrays.items() if a.size == 1}
+    info["numbers"] = {
+        n: float(np.asarray(a).reshape(-1)[0]) for n, a in arrays.items() if a.size == 1
+    }
     return Recording(signal, fs, rpm, channel, str(path), units=units, info=info)
 
 
@@ -903,13 +923,13 @@ def _named_number(
         named = matches[0]
     elif named not in arrays:
         raise RecordingError(f"{path}: {what} variable {named!r} not found (variables: {listing})")
-    value = _real_number(arrays[named])
+    value = _real_number(arrays[named]) if arrays[named].size == 1 else None
     if value is None:
         if searched and given is not None:
             return None, None
         raise RecordingError(
             f"{path}: {what} variable {named!r} must be a single real number, got "
-            f"{_shape_text(np.shape(arrays[named]))} {np.asarray(arrays[named]).dtype}"
+            f"{_shape_text(arrays[named].shape)} {arrays[named].dtype}"
         )
     return value, f"variable {named}"
 

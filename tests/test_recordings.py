@@ -139,6 +139,15 @@ def test_mat_cells_text_and_objects_are_listed_never_read(tmp_path):
         load_recording(path, variable="z")
 
 
+def test_long_variable_listings_are_cut(tmp_path):
+    path = tmp_path / "many.npz"
+    np.savez(path, **{f"v{i:03d}": _tone(100) for i in range(100)})
+    with pytest.raises(
+        RecordingError, match=r"100 numeric arrays.*v023 \(100 float64\), and 76 more\)$"
+    ):
+        load_recording(path)
+
+
 def test_mat_sample_rate_names_must_be_unambiguous(tmp_path):
     path = tmp_path / "rig.mat"
     scipy.io.savemat(
