@@ -368,6 +368,7 @@ def test_cli_reads_the_faulty_bearings_end_of_a_fan_end_record(tmp_path, capsys)
     assert cli(argv) == 0
     out, err = capsys.readouterr()
     assert "channel FE" in out and "inner-race fault" in out
+    assert "read        variable X278_FE_time; fs from CWRU catalog (record 278); rpm given" in out
     assert "fan-end bearing" in err
     assert cli([*argv, "--channel", "DE"]) == 0
     out, err = capsys.readouterr()

@@ -94,11 +94,11 @@ def _print_table(file: str, recording, diagnosis) -> None:
         f"bearing {diagnosis.bearing}, fs {diagnosis.fs:g} Hz"
     )
     info = recording.info
-    read = [f"fs from {info.get('fs_source') or 'the file'}"]
-    if info.get("rpm_source"):
-        read.append(f"rpm from {info['rpm_source']}")
-    if info.get("variable"):
-        read.insert(0, f"variable {info['variable']}")
+    read = [f"variable {info['variable']}"] if info.get("variable") else []
+    for quantity in ("fs", "rpm"):
+        source = info.get(f"{quantity}_source")
+        if source:
+            read.append(f"{quantity} given" if source == "given" else f"{quantity} from {source}")
     print(f"  read        {'; '.join(read)}")
     lo, hi = diagnosis.band_hz
     print(f"  band        {lo:.0f}-{hi:.0f} Hz of the {diagnosis.view}")
