@@ -112,7 +112,7 @@ def test_simulate_writes_npz_plot_and_json(capsys, tmp_path):
 
 
 def test_simulate_text_summary_and_absolute_noise(capsys, tmp_path):
-    out = tmp_path / "healthy.data"  # written under exactly this name
+    out = tmp_path / "healthy.npz"
     code, stdout, err = run_cli(
         capsys, "simulate", "--fault", "none", "--rpm", "1750", "--duration", "0.1",
         "--noise-rms", "0.5", "--out", str(out), "--quiet",

@@ -16,8 +16,10 @@ import math
 import os
 import re
 import sys
+import tempfile
 import threading
 import time
+import uuid
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
@@ -65,12 +67,43 @@ def run_guarded(func: Callable[[argparse.Namespace], int | None], args: argparse
         error("interrupted")
         return 130
     except (ValueError, OSError) as exc:
-        error(_describe(exc))
+        message = _describe(exc)
+        if not isinstance(exc, UsageError | OSError):
+            message = as_options(message, getattr(args, "option_names", {}))
+        error(message)
         return EXIT_USAGE
     except _failure_types() as exc:
         # equinox's message carries a long explanation; its first line is the error itself.
         error(_describe(exc).strip().splitlines()[0])
         return EXIT_FAILURE
+
+
+def option_names(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """The long option of each value the parser reads, by its name (`step_deg`:
+    `--step-deg`); the library's parameters carry these names."""
+    names = {}
+    for action in parser._actions:
+        longs = [o for o in action.option_strings if o.startswith("--")]
+        if longs and action.nargs != 0 and action.dest != "help":
+            names[action.dest] = longs[0]
+    return names
+
+
+# A library name inside a message: a whole word, not part of a path, an option or a quote.
+_NAME_EDGE = r"(?<![\w\-/.'\"])({names})(?![\w\-/'\"]|\.\w)"
+# Words that are also units or prose in the library's messages ("1750 rpm").
+_NOT_TRANSLATED = frozenset({"rpm", "file", "out", "plot", "bearing", "fault", "channel", "model"})
+
+
+def as_options(message: str, names: dict[str, str]) -> str:
+    """`message` (the library's, for API users) with each parameter name of `names` replaced
+    by the option the command-line user typed: "lower fs or step_deg" becomes "lower --fs or
+    --step-deg"."""
+    names = {k: v for k, v in names.items() if k not in _NOT_TRANSLATED}
+    if not names:
+        return message
+    pattern = _NAME_EDGE.format(names="|".join(map(re.escape, sorted(names, key=len)[::-1])))
+    return re.sub(pattern, lambda m: names[m.group(1)], message)
 
 
 def _describe(exc: BaseException) -> str:
@@ -117,6 +150,11 @@ def add_subcommand(
 # Argument checks (the messages name the option as the user typed it)
 # ---------------------------------------------------------------------------------------------
 
+MAX_RPM = 1e6  # rev/min: above any rolling bearing's speed; a larger --rpm is a slip
+MAX_SEED = 2**63 - 1  # the largest seed numpy and the record's int64 field hold
+NPZ_SUFFIXES = (".npz",)
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
 
 def check_positive(option: str, value: float | None) -> float | None:
     """`value` if finite and positive (None, an option not given, passes), else UsageError."""
@@ -139,15 +177,89 @@ def check_finite(option: str, value: float | None) -> float | None:
     return value
 
 
-def check_output_file(option: str, path: str | os.PathLike) -> Path:
-    """The path of a file to write, whose directory must already exist."""
+def check_at_most(option: str, value: float | None, limit: float, what: str) -> float | None:
+    """`value` if at most `limit` (None passes), else UsageError; `what` says why the limit."""
+    if value is not None and value > limit:
+        raise UsageError(f"{option} must be at most {limit:g} ({what}), got {value:g}")
+    return value
+
+
+def check_integer(option: str, value: int | None, low: int, high: int) -> int | None:
+    """`value` if in [low, high] (None passes), else UsageError."""
+    if value is not None and not low <= value <= high:
+        raise UsageError(f"{option} must be an integer from {low} to {high:_}, got {value}")
+    return value
+
+
+def check_rpm(value: float | None, option: str = "--rpm") -> float | None:
+    """A shaft speed: positive and at most `MAX_RPM`."""
+    check_positive(option, value)
+    return check_at_most(option, value, MAX_RPM, "rev/min, beyond any rolling bearing's speed")
+
+
+def check_seed(value: int | None, option: str = "--seed") -> int | None:
+    """A noise seed: an integer numpy and the record file hold (0 to `MAX_SEED`)."""
+    return check_integer(option, value, 0, MAX_SEED)
+
+
+def check_output_file(
+    option: str,
+    path: str | os.PathLike,
+    *,
+    suffixes: tuple[str, ...] = PLOT_SUFFIXES,
+    overwrite: bool = False,
+) -> Path:
+    """The path of a file to write, checked before any work: its name ends in one of
+    `suffixes`, it is not a directory, its directory exists and takes a new file, and it does
+    not exist yet (unless `overwrite`, the --overwrite option). UsageError naming `option`."""
     p = Path(path)
+    if p.suffix.lower() not in suffixes:
+        raise UsageError(
+            f"{option}: {os.fspath(p)!r} must end in {' or '.join(suffixes)} (a new file this "
+            "command writes)"
+        )
     if p.is_dir():
         raise UsageError(f"{option}: {os.fspath(p)!r} is a directory, expected a file name")
-    parent = p.parent if os.fspath(p.parent) else Path(".")
+    parent = _existing_parent(option, p)
+    if p.exists() and not overwrite:
+        raise UsageError(
+            f"{option}: {os.fspath(p)!r} exists; pass --overwrite to replace it, or choose "
+            "another name"
+        )
+    check_writable(option, parent)
+    return p
+
+
+def check_output_dir(option: str, path: str | os.PathLike) -> Path:
+    """A directory to write into, created later if missing: not a file, its parent exists,
+    and it (or its parent, where it is missing) takes a new file. Creates nothing."""
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UsageError(f"{option}: {os.fspath(p)!r} exists and is not a directory")
+    check_writable(option, p if p.exists() else _existing_parent(option, p))
+    return p
+
+
+def _existing_parent(option: str, path: Path) -> Path:
+    """The directory `path` is in, which must exist (UsageError naming `option`)."""
+    parent = path.parent if os.fspath(path.parent) else Path(".")
+    if parent.exists() and not parent.is_dir():
+        raise UsageError(f"{option}: {os.fspath(parent)!r} is not a directory")
     if not parent.is_dir():
         raise UsageError(f"{option}: directory {os.fspath(parent)!r} does not exist")
-    return p
+    return parent
+
+
+def check_writable(option: str, directory: Path) -> None:
+    """UsageError unless a file can be created in `directory` (tried, then removed)."""
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".bearing-jax-probe-", dir=directory)
+    except OSError as exc:
+        raise UsageError(
+            f"{option}: cannot write in {os.fspath(directory)!r} ({exc.strerror or exc})"
+        ) from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -229,6 +341,21 @@ def catalog_bearing(bearing: str | None, recording) -> tuple[str, str | None]:
 # ---------------------------------------------------------------------------------------------
 # Output
 # ---------------------------------------------------------------------------------------------
+
+
+def write_atomically(path: str | os.PathLike, write: Callable[[Path], Any]) -> Path:
+    """Call `write(tmp)` on a new file name beside `path` (same suffix), then move it onto
+    `path` in one step (`os.replace`): an interrupted or failed write leaves what was at
+    `path` as it was, and no temporary file."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp{path.suffix}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
 
 
 def print_json(value: Any, stream: TextIO | None = None) -> None:

@@ -9,11 +9,25 @@ found against the expected fault frequency.
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+from functools import partial
 
 from ..records import save_record
-from ._common import add_subcommand, check_positive, note, print_json
-from .simulate import DEFAULT_DEPTH_UM, DEFAULT_WIDTH_MM, check_run_options, simulate_args
+from ._common import (
+    NPZ_SUFFIXES,
+    add_subcommand,
+    check_output_dir,
+    check_output_file,
+    note,
+    print_json,
+    write_atomically,
+)
+from .simulate import (
+    DEFAULT_DEPTH_UM,
+    DEFAULT_WIDTH_MM,
+    add_overwrite_option,
+    check_simulate_args,
+    simulate_args,
+)
 
 CASES = (("outer", "outer_race"), ("inner", "inner_race"))
 BEARING = "6205"
@@ -37,9 +51,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--rpm", type=float, default=1750.0, help="shaft speed (rev/min, default 1750)")
     p.add_argument("--fs", type=float, default=12_000.0, help="sample rate (Hz, default 12000)")
+    add_overwrite_option(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    # What `simulate_args` reads and the demo fixes.
+    # What `simulate_args` reads and the demo fixes (its runs are far below MAX_STEPS).
     p.set_defaults(
         width_mm=DEFAULT_WIDTH_MM,
         depth_um=DEFAULT_DEPTH_UM,
@@ -48,6 +63,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         noise_snr_db=None,
         noise_rms=None,
         seed=0,
+        force=False,
     )
     return p
 
@@ -66,16 +82,25 @@ def run(args: argparse.Namespace) -> int:
     from ..plot import plot_simulation
     from ..reproduction import fault_line_report
 
-    check_positive("--rpm", args.rpm)
-    check_run_options(args)
-    out = Path(args.out)
+    out = check_output_dir("--out", args.out)
+    for fault, _ in CASES:
+        check_simulate_args(args, fault)
+    if out.is_dir():  # a new folder holds none of the files
+        for _, stem in CASES:
+            for suffix in (".npz", ".png"):
+                check_output_file(
+                    "--out",
+                    out / f"{stem}{suffix}",
+                    suffixes=NPZ_SUFFIXES if suffix == ".npz" else (".png",),
+                    overwrite=args.overwrite,
+                )
     out.mkdir(parents=True, exist_ok=True)
     written, report = [], {}
     for fault, stem in CASES:
         record, _ = simulate_args(args, fault, label=f"{stem:<10}")
-        npz = save_record(out / f"{stem}.npz", record)
-        png = out / f"{stem}.png"
-        plot_simulation(record["signal"], args.fs, args.rpm, BEARING, fault, png)
+        npz = write_atomically(out / f"{stem}.npz", partial(save_record, record=record))
+        figure = partial(plot_simulation, record["signal"], args.fs, args.rpm, BEARING, fault)
+        png = write_atomically(out / f"{stem}.png", figure)
         written += [npz, png]
         lines = fault_line_report(record["signal"], args.fs, args.rpm, fault, bearing=BEARING)
         report[stem] = lines

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 
 from ..geometry import BEARINGS, bearing, fault_frequencies
-from ._common import add_subcommand, check_positive, print_json
+from ._common import add_subcommand, check_rpm, print_json
 
 _NAMES = {
     "fr": "shaft rotation",
@@ -28,7 +28,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    check_positive("--rpm", args.rpm)
+    check_rpm(args.rpm)
     freqs = fault_frequencies(bearing(args.bearing), args.rpm).as_dict()
     if args.json:
         print_json(freqs)

@@ -12,6 +12,7 @@ Exit codes: 0 converged, 1 the fit did not converge (the JSON still says so), 2 
 from __future__ import annotations
 
 import argparse
+from functools import partial
 
 from ..defects import NoDefect, defect_type
 from ..geometry import BEARINGS
@@ -32,6 +33,12 @@ MODEL_HELP = (
 )
 # The diagnosis contradicts the fault asked for from this confidence on.
 CONTRADICTING_CONFIDENCE = 0.5
+# Each start is one more simulation of the recording per evaluation, each iteration one more
+# Jacobian: beyond these a run is a slip of a digit, not a fit.
+MAX_STARTS = 100
+MAX_ITERATIONS = 1000
+# Sample rates above this are not a vibration recording's.
+MAX_FS = 1e7
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -59,15 +66,25 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="defect profile, overriding the model's: the paper's flat d_r, or capped at the "
         "ball's reach",
     )
-    p.add_argument("--starts", type=int, default=5, help="initial guesses (vmapped)")
-    p.add_argument("--max-iterations", type=int, default=25)
+    p.add_argument(
+        "--starts", type=int, default=5, help=f"initial guesses (vmapped; 1 to {MAX_STARTS})"
+    )
+    p.add_argument(
+        "--max-iterations",
+        type=int,
+        default=25,
+        help=f"iteration budget (1 to {MAX_ITERATIONS}, default 25)",
+    )
     p.add_argument(
         "--force",
         action="store_true",
         help="fit even if the CWRU catalog or the diagnosis disagrees",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--plot", metavar="PNG", help="write the loss curve and feature fit")
+    p.add_argument(
+        "--plot", metavar="PNG", help="write the loss curve and feature fit (.png/.pdf/.svg)"
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace a --plot file that exists")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
     return p
@@ -105,13 +122,11 @@ def _check_catalog(args: argparse.Namespace, info: dict) -> None:
 
 
 def _check_arguments(args: argparse.Namespace) -> None:
-    if args.fs is not None:
-        common.check_positive("--fs", args.fs)
-    if args.rpm is not None:
-        common.check_positive("--rpm", args.rpm)
-    for option, value in (("--starts", args.starts), ("--max-iterations", args.max_iterations)):
-        if value < 1:
-            raise common.UsageError(f"{option} must be at least 1, got {value}")
+    common.check_positive("--fs", args.fs)
+    common.check_at_most("--fs", args.fs, MAX_FS, "Hz, above any vibration recording's rate")
+    common.check_rpm(args.rpm)
+    common.check_integer("--starts", args.starts, 1, MAX_STARTS)
+    common.check_integer("--max-iterations", args.max_iterations, 1, MAX_ITERATIONS)
 
 
 def _load(args: argparse.Namespace):
@@ -212,7 +227,9 @@ def _note_interval(recording, rpm: float, bearing_name: str, quiet: bool) -> Non
 
 def run(args: argparse.Namespace) -> int:
     _check_arguments(args)
-    plot = common.check_output_file("--plot", args.plot) if args.plot else None
+    plot = None
+    if args.plot is not None:
+        plot = common.check_output_file("--plot", args.plot, overwrite=args.overwrite)
     recording, rpm, bearing_name = _load(args)
     catalog_record = "fault" in recording.info
     name, model = choose_fit_model(args.model, catalog_record=catalog_record)
@@ -228,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
     if plot is not None:
         from ..plot.identify import plot_identification
 
-        plot_identification(result, plot)
+        common.write_atomically(plot, partial(plot_identification, result))
     _print_result(result.as_dict(), args.json)
     _note_interval(recording, rpm, bearing_name, args.quiet)
     for warning in result.warnings():

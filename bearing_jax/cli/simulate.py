@@ -7,29 +7,58 @@ file is the record of `bearing_jax.records`: plain numpy arrays and scalars.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import time
+import warnings
+from functools import partial
 
 import numpy as np
 
-from ..defects import FAULTS, defect_type
-from ..geometry import BEARINGS
+from ..antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH
+from ..defects import FAULTS, NoDefect, defect_type
+from ..geometry import BEARINGS, bearing
 from ..records import SensorNoise, make_defect, save_record, simulate_record
-from ..simulate import DEFAULT_STEP_DEG
+from ..simulate import (
+    DEFAULT_MAX_STEPS,
+    DEFAULT_SETTLE,
+    DEFAULT_STEP_DEG,
+    MAX_MEASURED_STEP_DEG,
+    MIN_OUTPUT_SAMPLES,
+    solver_step,
+)
 from ._common import (
+    NPZ_SUFFIXES,
     ProgressBar,
     UsageError,
     add_subcommand,
+    check_at_most,
     check_finite,
     check_nonnegative,
     check_output_file,
     check_positive,
+    check_rpm,
+    check_seed,
+    format_seconds,
+    note,
     print_json,
+    write_atomically,
 )
 
-EPILOG = "The .npz loads with numpy.load(path, allow_pickle=False)."
 DEFAULT_WIDTH_MM = 0.356  # CWRU's 0.014" pit
 DEFAULT_DEPTH_UM = 3.0  # a little under the 4 um a 7.94 mm ball can sink into 0.356 mm
+# Solver steps per configuration a command runs without --force: about 40 s at the measured
+# 0.4 us a step on one CPU core. A slip of a unit (--rpm 1e7, --step-deg 1e-6) asks for hours.
+MAX_STEPS = 10**8
+SECONDS_PER_STEP = 0.4e-6  # one CPU core (benchmarks/README.md), for the refusal's estimate
+# Sensor noise beyond these is a slip: float64 resolves about 320 dB, and 1e6 m/s^2 (100 000 g)
+# is above any accelerometer's range.
+MAX_NOISE_SNR_DB = 300.0
+MAX_NOISE_RMS = 1e6
+EPILOG = (
+    "The .npz loads with numpy.load(path, allow_pickle=False). Outputs are new files (an "
+    f"existing one only with --overwrite); a run above {MAX_STEPS:.0e} solver steps needs --force."
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -45,9 +74,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     noise.add_argument(
         "--noise-rms", type=float, metavar="A", help="add white sensor noise of this rms (m/s^2)"
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
-    p.add_argument("--out", required=True, metavar="FILE.npz", help="output file")
-    p.add_argument("--plot", metavar="FILE.png", help="also save the figure (waveform, envelope)")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the sensor noise (default 0; 0 to 2**63-1)"
+    )
+    p.add_argument("--out", required=True, metavar="FILE.npz", help="output file (.npz)")
+    p.add_argument(
+        "--plot",
+        metavar="FILE.png",
+        help="also save the figure (waveform, envelope; .png/.pdf/.svg)",
+    )
+    add_overwrite_option(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     return p
@@ -98,6 +134,18 @@ def add_run_options(p: argparse.ArgumentParser, *, duration: float = 1.0) -> Non
         metavar="DEG",
         help=f"solver step, degrees of shaft rotation (default {DEFAULT_STEP_DEG:g}, the paper's)",
     )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help=f"run even above MAX_STEPS = {MAX_STEPS:.0e} solver steps per configuration (about "
+        f"{format_seconds(MAX_STEPS * SECONDS_PER_STEP)} on one CPU core)",
+    )
+
+
+def add_overwrite_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace output files that exist already"
+    )
 
 
 def describe(record: dict) -> str:
@@ -115,42 +163,137 @@ def describe(record: dict) -> str:
     )
 
 
-def check_run_options(args: argparse.Namespace) -> None:
-    """The checks of `add_run_options`' values (UsageError naming the option)."""
-    check_positive("--duration", args.duration)
-    check_positive("--fs", args.fs)
-    check_positive("--step-deg", args.step_deg)
+def check_run_options(
+    args: argparse.Namespace, rpm: float, *, rpm_option: str = "--rpm", configs: int = 1
+) -> None:
+    """The checks of `add_run_options`' values at shaft speed `rpm` (the fastest of a sweep,
+    given as `rpm_option`), before anything runs: UsageError naming the option, for a
+    signal shorter than the simulator's filter, a sample rate above the solver's, or a run
+    above `MAX_STEPS` solver steps (without --force) or the simulator's own limit; a warning
+    for a step coarser than the measured ones."""
+    duration = check_positive("--duration", args.duration)
+    fs = check_positive("--fs", args.fs)
+    step_deg = check_positive("--step-deg", args.step_deg)
+    samples = duration * fs
+    if math.isfinite(samples) and round(samples) < MIN_OUTPUT_SAMPLES:
+        raise UsageError(
+            f"--duration {duration:g} s at --fs {fs:g} Hz gives {round(samples)} samples: at "
+            f"least {MIN_OUTPUT_SAMPLES} are needed (--duration >= {MIN_OUTPUT_SAMPLES / fs:.3g} s)"
+        )
+    requested_dt = step_deg / 360.0 / (rpm / 60.0)  # s: a step of step_deg at this speed
+    if not 1.0 / fs >= requested_dt:
+        raise UsageError(
+            f"--fs {fs:g} Hz is above the solver rate ({1.0 / requested_dt:.4g} Hz: --step-deg "
+            f"{step_deg:g} at {rpm_option} {rpm:g}): lower --fs or --step-deg, or check "
+            f"{rpm_option}"
+        )
+    steps = solver_steps(rpm, duration, fs, step_deg)
+    what = f"{steps:.3g} solver steps per configuration"
+    if steps > DEFAULT_MAX_STEPS:
+        raise UsageError(
+            f"this run takes {what}, above the simulator's limit of {DEFAULT_MAX_STEPS:.0e}: "
+            f"check --duration, {rpm_option} and --step-deg"
+        )
+    if steps > MAX_STEPS and not args.force:
+        time_needed = format_seconds(steps * configs * SECONDS_PER_STEP)
+        raise UsageError(
+            f"this run takes {what} (about {time_needed} on one CPU core), above MAX_STEPS = "
+            f"{MAX_STEPS:.0e}: check --duration, {rpm_option} and --step-deg, or pass --force "
+            "to run it"
+        )
+    if step_deg > MAX_MEASURED_STEP_DEG:
+        note(
+            f"warning: --step-deg {step_deg:g} is coarser than {MAX_MEASURED_STEP_DEG} deg, the "
+            "coarsest step whose accuracy is measured (docs/solver.md): the signal may be far "
+            "from the converged one"
+        )
+
+
+def solver_steps(rpm: float, duration: float, fs: float, step_deg: float) -> float:
+    """The RK4 steps `simulate` takes for one configuration at these settings (as a float:
+    inf where the count overflows), counted as `simulate` counts them."""
+    internal = 1.0 / (DEFAULT_OVERSAMPLE * fs)
+    sub_steps = internal / (step_deg / 360.0 / (rpm / 60.0))
+    samples = duration * fs
+    if not (math.isfinite(sub_steps) and math.isfinite(samples) and sub_steps < 1e18):
+        return math.inf
+    n_sub, _ = solver_step(rpm, fs, step_deg, DEFAULT_OVERSAMPLE)
+    guard = HALF_LENGTH * DEFAULT_OVERSAMPLE
+    first = max(guard + 1, math.ceil(DEFAULT_SETTLE * fs * DEFAULT_OVERSAMPLE))
+    n_internal = first + DEFAULT_OVERSAMPLE * (max(1, round(samples)) - 1) + guard + 1
+    return float(n_internal) * n_sub
+
+
+@contextlib.contextmanager
+def step_warning_as_option():
+    """Silence the simulator's coarse-step warning, which `check_run_options` gives naming
+    --step-deg."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"step_deg = ", category=UserWarning)
+        yield
+
+
+def check_defect_fits(
+    fault: str,
+    bearing_name: str,
+    width_mm: float,
+    depth_um: float,
+    *,
+    width_option: str = "--width-mm",
+    depth_option: str = "--depth-um",
+) -> None:
+    """UsageError for a defect (the widest and deepest of a sweep) that the bearing cannot
+    hold: wider than the ball spacing on its race, or deeper than the ball's radius."""
+    cls = defect_type(fault)
+    if cls is NoDefect:
+        return
+    geometry = bearing(bearing_name)
+    spacing_mm = geometry.ball_spacing * float(cls(1.0, 0.0).race_radius(geometry)) * 1e3
+    if width_mm >= spacing_mm:
+        raise UsageError(
+            f"{width_option} {width_mm:g} is wider than the ball spacing on the defect's race "
+            f"({spacing_mm:.3g} mm for the {geometry.name}): two balls would sit in it at once"
+        )
+    radius_um = float(geometry.ball_radius) * 1e6
+    check_at_most(depth_option, depth_um, radius_um, f"um, the {geometry.name}'s ball radius")
 
 
 def simulate_args(
     args: argparse.Namespace, fault: str, *, label: str | None = None
 ) -> tuple[dict, np.ndarray]:
-    """Check the defect, run and noise options, then `records.simulate_record` under a
-    progress bar: the record and the noise-free signal.
-
-    Raises `UsageError` naming the option for a bad value, and lets the library's own
-    ValueErrors (fs above the solver rate, a defect wider than the ball spacing) through.
-    """
-    check_positive("--width-mm", args.width_mm)
-    check_nonnegative("--depth-um", args.depth_um)
-    check_positive("--rpm", args.rpm)
-    check_run_options(args)
+    """`records.simulate_record` of the checked defect, run and noise options
+    (`check_simulate_args`) under a progress bar: the record and the noise-free signal."""
     defect = make_defect(fault, args.width_mm * 1e-3, args.depth_um * 1e-6)
     noise = _noise(args)
     label = label or f"simulating {defect_type(fault).description}"
     run = dict(duration=args.duration, fs=args.fs, bearing=args.bearing, step_deg=args.step_deg)
-    with ProgressBar(label, enabled=not args.quiet) as bar:
+    with ProgressBar(label, enabled=not args.quiet) as bar, step_warning_as_option():
         progress = None if args.quiet else bar
         return simulate_record(defect, rpm=args.rpm, **run, noise=noise, progress=progress)
+
+
+def check_simulate_args(args: argparse.Namespace, fault: str) -> None:
+    """Check the defect, speed, run and noise options of `simulate_args`, before anything
+    runs (UsageError naming the option)."""
+    check_positive("--width-mm", args.width_mm)
+    check_nonnegative("--depth-um", args.depth_um)
+    check_defect_fits(fault, args.bearing, args.width_mm, args.depth_um)
+    check_rpm(args.rpm)
+    check_run_options(args, args.rpm)
+    _noise(args)
 
 
 def _noise(args: argparse.Namespace) -> SensorNoise:
     """The sensor noise of --noise-snr-db / --noise-rms and --seed, checked."""
     snr_db = check_finite("--noise-snr-db", args.noise_snr_db)
+    if snr_db is not None and abs(snr_db) > MAX_NOISE_SNR_DB:
+        raise UsageError(
+            f"--noise-snr-db must be from {-MAX_NOISE_SNR_DB:g} to {MAX_NOISE_SNR_DB:g} dB "
+            f"(float64 resolves no more), got {snr_db:g}"
+        )
     noise_rms = check_nonnegative("--noise-rms", args.noise_rms)
-    if args.seed < 0:
-        raise UsageError(f"--seed must be zero or positive, got {args.seed}")
-    return SensorNoise(snr_db, noise_rms, args.seed)
+    check_at_most("--noise-rms", noise_rms, MAX_NOISE_RMS, "m/s^2, above any accelerometer's range")
+    return SensorNoise(snr_db, noise_rms, check_seed(args.seed))
 
 
 def rms(x: np.ndarray) -> float:
@@ -158,16 +301,23 @@ def rms(x: np.ndarray) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    out = check_output_file("--out", args.out)
-    plot = None if args.plot is None else check_output_file("--plot", args.plot)
+    overwrite = args.overwrite
+    out = check_output_file("--out", args.out, suffixes=NPZ_SUFFIXES, overwrite=overwrite)
+    plot = (
+        None if args.plot is None else check_output_file("--plot", args.plot, overwrite=overwrite)
+    )
+    check_simulate_args(args, args.fault)
     start = time.monotonic()
     record, clean = simulate_args(args, args.fault)
     seconds = time.monotonic() - start
-    save_record(out, record)
+    write_atomically(out, partial(save_record, record=record))
     if plot is not None:
         from ..plot import plot_simulation
 
-        plot_simulation(record["signal"], args.fs, args.rpm, args.bearing, args.fault, plot)
+        signal = record["signal"]
+        write_atomically(
+            plot, partial(plot_simulation, signal, args.fs, args.rpm, args.bearing, args.fault)
+        )
     clean_rms = rms(clean)
     noise = record["signal"] - clean
     noisy = args.noise_snr_db is not None or args.noise_rms is not None

@@ -13,14 +13,31 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from pathlib import Path
+from functools import partial
 
 from ..defects import DEFECT_FAULTS, defect_type
-from ._common import ProgressBar, UsageError, add_subcommand, note, print_json
-from .simulate import add_run_options, check_run_options
+from ._common import (
+    MAX_RPM,
+    ProgressBar,
+    UsageError,
+    add_subcommand,
+    as_options,
+    check_integer,
+    check_output_dir,
+    note,
+    print_json,
+    write_atomically,
+)
+from .simulate import (
+    add_run_options,
+    check_defect_fits,
+    check_run_options,
+    step_warning_as_option,
+)
 
 PLOT_NAME = "line_amplitude.png"
 EPILOG = "Interrupted? Run the same command again: finished chunks are kept."
+MAX_CHUNK_SIZE = 2**16  # configurations per chunk; memory grows with it
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -44,7 +61,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--chunk-size",
         type=int,
         metavar="N",
-        help="configurations per compiled chunk (default 8 per device, or the store's)",
+        help="configurations per compiled chunk (default 8 per device, or the store's; at most "
+        f"{MAX_CHUNK_SIZE})",
     )
     p.add_argument("--signals", action="store_true", help="also store the signals (float32)")
     p.add_argument(
@@ -56,8 +74,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-def parse_list(option: str, text: str, *, allow_zero: bool = False) -> list[float]:
-    """Comma-separated numbers, each finite and positive (or zero with `allow_zero`)."""
+def parse_list(
+    option: str, text: str, *, allow_zero: bool = False, at_most: float = math.inf
+) -> list[float]:
+    """Comma-separated numbers, each finite and positive (or zero with `allow_zero`), and at
+    most `at_most`."""
     items = [t.strip() for t in str(text).split(",")]
     if not any(items):
         raise UsageError(f"{option} is empty: give comma-separated numbers, e.g. 0.1,0.2")
@@ -72,6 +93,8 @@ def parse_list(option: str, text: str, *, allow_zero: bool = False) -> list[floa
         if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
             rel = "zero or positive" if allow_zero else "positive"
             raise UsageError(f"{option} values must be {rel}, got {item}")
+        if v > at_most:
+            raise UsageError(f"{option} values must be at most {at_most:g}, got {item}")
         values.append(v)
     return values
 
@@ -105,39 +128,75 @@ class SweepProgress:
         self.bar.__exit__(*exc)
 
 
-def _out_dir(path: str) -> Path:
-    out = Path(path)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {path!r} exists and is not a directory")
-    parent = out.parent if str(out.parent) else Path(".")
-    if not out.exists() and not parent.is_dir():
-        raise UsageError(f"--out: directory {str(parent)!r} does not exist")
-    return out
+def check_chunk_memory(args: argparse.Namespace, rpms: list[float], n_devices: int) -> None:
+    """UsageError where one chunk's simulation would not fit in this machine's memory: the
+    simulator's own check, run on the chunk's shapes (traced, not computed)."""
+    import jax
+    import jax.numpy as jnp
+
+    from ..defects import DEFECT_TYPES
+    from ..simulate import simulate
+    from ..sweep._sweep import DEFAULT_PER_DEVICE
+
+    chunk = args.chunk_size or DEFAULT_PER_DEVICE * n_devices
+    batch = -(-chunk // n_devices)  # configurations per device
+
+    def one_chunk(width, depth, rpm):
+        defect = DEFECT_TYPES[args.fault](width, depth)
+        run = dict(duration=args.duration, fs=args.fs, step_deg=args.step_deg)
+        return simulate(
+            defect,
+            rpm=rpm,
+            step_rpm=max(rpms),
+            bearing_name=args.bearing,
+            throw=False,
+            checks=False,
+            **run,
+        )
+
+    column = jax.ShapeDtypeStruct((batch,), jnp.float64)
+    try:
+        with step_warning_as_option():
+            jax.eval_shape(one_chunk, column, column, column)
+    except ValueError as exc:
+        message = as_options(str(exc), args.option_names)
+        raise UsageError(
+            f"{message} (one chunk runs {batch} configuration(s) per device: lower --chunk-size)"
+        ) from None
 
 
 def run(args: argparse.Namespace) -> int:
-    widths = [w * 1e-3 for w in parse_list("--widths-mm", args.widths_mm)]
-    depths = [d * 1e-6 for d in parse_list("--depths-um", args.depths_um, allow_zero=True)]
-    rpms = parse_list("--rpms", args.rpms)
-    check_run_options(args)
-    if args.chunk_size is not None and args.chunk_size < 1:
-        raise UsageError(f"--chunk-size must be a positive integer, got {args.chunk_size}")
-    out = _out_dir(args.out)
+    widths_mm = parse_list("--widths-mm", args.widths_mm)
+    depths_um = parse_list("--depths-um", args.depths_um, allow_zero=True)
+    rpms = parse_list("--rpms", args.rpms, at_most=MAX_RPM)
+    check_defect_fits(
+        args.fault,
+        args.bearing,
+        max(widths_mm),
+        max(depths_um),
+        width_option="--widths-mm",
+        depth_option="--depths-um",
+    )
+    widths, depths = [w * 1e-3 for w in widths_mm], [d * 1e-6 for d in depths_um]
+    n = len(widths) * len(depths) * len(rpms)
+    check_run_options(args, max(rpms), rpm_option="--rpms", configs=n)
+    check_integer("--chunk-size", args.chunk_size, 1, MAX_CHUNK_SIZE)
+    out = check_output_dir("--out", args.out)
 
     import jax
 
     from ..plot.sweep import plot_sweep
     from ..sweep import sweep
 
-    n = len(widths) * len(depths) * len(rpms)
     devices = jax.devices()
+    check_chunk_memory(args, rpms, len(devices))
     note(
         f"sweep: {n} configurations ({len(widths)} widths x {len(depths)} depths x "
         f"{len(rpms)} speeds) on {len(devices)} {devices[0].platform} device(s)",
         quiet=args.quiet or args.json,
     )
     start = time.monotonic()
-    with SweepProgress(n, enabled=not args.quiet) as progress:
+    with SweepProgress(n, enabled=not args.quiet) as progress, step_warning_as_option():
         result = sweep(
             args.fault,
             widths,
@@ -154,8 +213,7 @@ def run(args: argparse.Namespace) -> int:
             devices=devices,
         )
     seconds = time.monotonic() - start
-    plot = out / PLOT_NAME
-    plot_sweep(result, plot)
+    plot = write_atomically(out / PLOT_NAME, partial(plot_sweep, result))
     amplitude = result.gridded(result.line_amplitude[:, 0])
     if args.json:
         print_json(
