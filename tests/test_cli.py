@@ -6,6 +6,7 @@ console script to prove the entry point. Simulations are 0.1-0.2 s long to keep 
 
 from __future__ import annotations
 
+import importlib
 import io
 import json
 import math
@@ -13,6 +14,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -277,3 +279,182 @@ def test_add_sensor_noise_levels_and_errors():
         add_sensor_noise(x, snr_db=10.0, rms=1.0)
     with pytest.raises(ValueError, match="rms"):
         add_sensor_noise(x, rms=-1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Outputs: new files of the expected kind, checked before the run, written atomically
+# ---------------------------------------------------------------------------------------------
+
+SIM_OUTER = ("simulate", "--fault", "outer", "--rpm", "1750", "--duration", "0.1", "-q")
+
+
+def test_out_refuses_another_extension_and_keeps_the_file(capsys, tmp_path):
+    victim = tmp_path / "97.mat"
+    victim.write_bytes(b"a CWRU recording")
+    code, out, err = run_cli(capsys, *SIM_OUTER, "--out", str(victim), "--overwrite")
+    assert code == 2 and "--out" in err and ".npz" in err
+    assert victim.read_bytes() == b"a CWRU recording"
+    code, _, err = run_cli(
+        capsys, *SIM_OUTER, "--out", str(tmp_path / "x.npz"), "--plot", str(victim)
+    )
+    assert code == 2 and "--plot" in err and ".png" in err
+    assert victim.read_bytes() == b"a CWRU recording" and not (tmp_path / "x.npz").exists()
+
+
+def test_existing_output_needs_overwrite_and_a_failed_write_keeps_it(capsys, tmp_path, monkeypatch):
+    import bearing_jax.cli.simulate as cli_simulate
+
+    old = tmp_path / "old.npz"
+    old.write_bytes(b"the user's results")
+    code, _, err = run_cli(capsys, *SIM_OUTER, "--out", str(old))
+    assert code == 2 and "exists" in err and "--overwrite" in err and "Traceback" not in err
+    assert old.read_bytes() == b"the user's results"
+
+    def fails_halfway(path, record):
+        Path(path).write_bytes(b"half a fi")
+        raise OSError(28, "No space left on device", str(path))
+
+    monkeypatch.setattr(cli_simulate, "save_record", fails_halfway)
+    code, _, err = run_cli(capsys, *SIM_OUTER, "--out", str(old), "--overwrite")
+    assert code == 2 and "No space left" in err
+    assert old.read_bytes() == b"the user's results"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.npz"]  # no temporary left
+    monkeypatch.undo()
+    code, _, err = run_cli(capsys, *SIM_OUTER, "--out", str(old), "--overwrite")
+    assert code == 0, err
+    with np.load(old, allow_pickle=False) as data:
+        assert data["signal"].shape == (1200,)
+
+
+@pytest.mark.parametrize("subcommand", ["simulate", "sweep", "demo"])
+def test_unwritable_output_is_refused_before_any_simulation(capsys, tmp_path, subcommand):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("not a directory")
+    argv = {
+        "simulate": (*SIM_OUTER, "--out", str(a_file / "x.npz")),
+        "sweep": ("sweep", "--fault", "outer", "--widths-mm", "0.2", "--depths-um", "1",
+                  "--rpms", "1750", "--duration", "0.1", "--out", str(a_file / "store")),
+        "demo": ("demo", "--duration", "0.1", "--out", str(a_file)),
+    }[subcommand]  # fmt: skip
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2 and "--out" in err and "not a directory" in err
+    assert "%" not in err  # no progress bar: nothing ran
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def test_demo_refuses_to_replace_its_files_without_overwrite(capsys, tmp_path):
+    (tmp_path / "inner_race.png").write_bytes(b"a figure of the user's")
+    code, _, err = run_cli(capsys, "demo", "--duration", "0.1", "--out", str(tmp_path))
+    assert code == 2 and "inner_race.png" in err and "--overwrite" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["inner_race.png"]
+
+
+# ---------------------------------------------------------------------------------------------
+# Sizes: seed range, step-count limit (--force), memory
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", ["99999999999999999999999", "-1"])
+def test_seed_out_of_range_is_refused_before_running(capsys, tmp_path, seed):
+    code, _, err = run_cli(capsys, *SIM_OUTER, "--seed", seed, "--out", str(tmp_path / "x.npz"))
+    assert code == 2 and "--seed" in err and str(2**63 - 1) in err.replace("_", "")
+    assert not (tmp_path / "x.npz").exists()
+
+
+def test_step_limit_names_the_count_and_force_lifts_it(capsys, tmp_path, monkeypatch):
+    import bearing_jax.cli.simulate as cli_simulate
+
+    code, _, err = run_cli(
+        capsys, *SIM_OUTER, "--step-deg", "1e-6", "--out", str(tmp_path / "x.npz")
+    )
+    assert code == 2 and "1.18e+09 solver steps" in err and "--step-deg" in err
+    code, _, err = run_cli(
+        capsys, *SIM_OUTER, "--duration", "200", "--out", str(tmp_path / "x.npz")
+    )
+    assert code == 2 and "2.11e+08 solver steps" in err and "--force" in err
+    assert not (tmp_path / "x.npz").exists()
+    monkeypatch.setattr(cli_simulate, "MAX_STEPS", 10_000)  # below the 0.1 s run's 1.2e5
+    code, _, err = run_cli(capsys, *SIM_OUTER, "--out", str(tmp_path / "x.npz"))
+    assert code == 2 and "MAX_STEPS" in err and "--force" in err
+    code, _, err = run_cli(capsys, *SIM_OUTER, "--out", str(tmp_path / "x.npz"), "--force")
+    assert code == 0, err
+    assert (tmp_path / "x.npz").exists()
+
+
+def test_sweep_chunk_beyond_memory_is_refused_before_the_store(capsys, tmp_path, monkeypatch):
+    simulate_module = importlib.import_module(
+        "bearing_jax.simulate"
+    )  # the module, not the function
+    monkeypatch.setattr(simulate_module, "_physical_memory", lambda: 2**20)  # a 1 MiB machine
+    store = tmp_path / "store"
+    code, _, err = run_cli(
+        capsys, "sweep", "--fault", "outer", "--widths-mm", "0.2", "--depths-um", "1",
+        "--rpms", "1750", "--duration", "0.1", "--out", str(store), "--chunk-size", "4",
+    )  # fmt: skip
+    assert code == 2 and "GiB" in err and "--chunk-size" in err and "--duration" in err
+    assert not store.exists()
+
+
+def test_coarse_step_warning_names_the_option(capsys):
+    import argparse
+
+    from bearing_jax.cli.simulate import check_run_options
+
+    args = argparse.Namespace(duration=0.1, fs=1000.0, step_deg=0.3, force=False)
+    check_run_options(args, 1750.0)
+    assert "warning: --step-deg 0.3 is coarser" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------------------------
+# Messages name the option as typed
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (("sweep", "--fault", "outer", "--widths-mm", "0.2", "--depths-um", "-1,2",
+          "--rpms", "1750"), "--depths-um"),
+        (("sweep", "--fault", "outer", "--widths-mm", "0.2", "--depths-um", "1",
+          "--rpms", "-1e3,1750"), "--rpms"),
+        (("frequencies", "--rpm", "-1e3"), "--rpm"),
+        (("frequencies", "--rpm", "-inf"), "--rpm"),
+        (("simulate", "--fault", "outer", "--rpm", "1750", "--width-mm", "-.5"), "--width-mm"),
+        (("simulate", "--fault", "outer", "--rpm", "1750", "--fs", "1e7"), "--fs"),
+        (("simulate", "--fault", "outer", "--rpm", "1750", "--duration", "0.001"), "--duration"),
+        (("simulate", "--fault", "outer", "--rpm", "1750", "--depth-um", "5000"), "--depth-um"),
+        (("identify", "x.npz", "--fault", "outer", "--starts", "0"), "--starts"),
+    ],
+)  # fmt: skip
+def test_negative_values_and_library_limits_name_the_option(capsys, tmp_path, argv, option):
+    if argv[0] in ("sweep", "simulate"):
+        argv = argv + ("--out", str(tmp_path / ("x.npz" if argv[0] == "simulate" else "s")))
+    code, out, err = run_cli(capsys, *argv)
+    assert code == 2 and "Traceback" not in err + out
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("bearing-jax: error:") and option in last
+    assert "expected one argument" not in err
+    assert sorted(tmp_path.iterdir()) == []
+
+
+def test_library_messages_are_translated_to_options(capsys, tmp_path):
+    from bearing_jax.cli._common import as_options
+
+    names = {"fs": "--fs", "step_deg": "--step-deg", "rpm_tolerance": "--rpm-tolerance"}
+    message = "fs = 1e+07 Hz is above the solver rate (at step_deg = 0.01 and 1750 rpm): lower fs"
+    assert as_options(message, names) == (
+        "--fs = 1e+07 Hz is above the solver rate (at --step-deg = 0.01 and 1750 rpm): lower --fs"
+    )
+    assert as_options("'/data/fs/x.csv': bad --fs", names) == "'/data/fs/x.csv': bad --fs"
+    t = np.arange(12_000) / 12_000.0
+    np.savez(tmp_path / "rec.npz", signal=np.sin(2 * np.pi * 3000 * t), fs=12_000.0, rpm=1750.0)
+    code, _, err = run_cli(capsys, "diagnose", str(tmp_path / "rec.npz"), "--rpm-tolerance", "0.5")
+    assert code == 2 and "--rpm-tolerance must be" in err and "rpm_tolerance" not in err
+
+
+def test_argparse_errors_end_in_the_common_prefix(capsys):
+    code, _, err = run_cli(
+        capsys, "simulate", "--fault", "outer", "--rpm", "fast", "--out", "x.npz"
+    )
+    assert code == 2
+    assert err.strip().splitlines()[-1].startswith("bearing-jax: error: argument --rpm")

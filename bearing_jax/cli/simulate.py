@@ -180,7 +180,7 @@ def check_run_options(
             f"--duration {duration:g} s at --fs {fs:g} Hz gives {round(samples)} samples: at "
             f"least {MIN_OUTPUT_SAMPLES} are needed (--duration >= {MIN_OUTPUT_SAMPLES / fs:.3g} s)"
         )
-    requested_dt = step_deg / 360.0 / (rpm / 60.0)  # s: a step of step_deg at this speed
+    requested_dt = step_deg / (6.0 * rpm)  # s: a step of step_deg at this speed (6 rpm deg/s)
     if not 1.0 / fs >= requested_dt:
         raise UsageError(
             f"--fs {fs:g} Hz is above the solver rate ({1.0 / requested_dt:.4g} Hz: --step-deg "
@@ -213,7 +213,7 @@ def solver_steps(rpm: float, duration: float, fs: float, step_deg: float) -> flo
     """The RK4 steps `simulate` takes for one configuration at these settings (as a float:
     inf where the count overflows), counted as `simulate` counts them."""
     internal = 1.0 / (DEFAULT_OVERSAMPLE * fs)
-    sub_steps = internal / (step_deg / 360.0 / (rpm / 60.0))
+    sub_steps = internal * 6.0 * rpm / step_deg
     samples = duration * fs
     if not (math.isfinite(sub_steps) and math.isfinite(samples) and sub_steps < 1e18):
         return math.inf
