@@ -83,7 +83,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: --help / --version (0) or a usage error (2)
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-    args.option_names = option_names(_subparsers(parser)[args.command])
+    # The library's messages name the options the run used: those typed or defaulted (a value
+    # read from a recording instead, e.g. its sample rate, keeps the library's name).
+    names = option_names(_subparsers(parser)[args.command])
+    args.option_names = {k: v for k, v in names.items() if getattr(args, k, None) is not None}
     # The whole command computes in float64, the library's documented accuracy; scoped, so a
     # caller's own JAX setting (main() called from Python) is restored.
     with jax.enable_x64(True):

@@ -39,7 +39,6 @@ from ._common import (
     check_positive,
     check_rpm,
     check_seed,
-    format_seconds,
     note,
     print_json,
     write_atomically,
@@ -138,7 +137,7 @@ def add_run_options(p: argparse.ArgumentParser, *, duration: float = 1.0) -> Non
         "--force",
         action="store_true",
         help=f"run even above MAX_STEPS = {MAX_STEPS:.0e} solver steps per configuration (about "
-        f"{format_seconds(MAX_STEPS * SECONDS_PER_STEP)} on one CPU core)",
+        f"{_cpu_time(MAX_STEPS)} on one CPU core)",
     )
 
 
@@ -195,11 +194,10 @@ def check_run_options(
             f"check --duration, {rpm_option} and --step-deg"
         )
     if steps > MAX_STEPS and not args.force:
-        time_needed = format_seconds(steps * configs * SECONDS_PER_STEP)
         raise UsageError(
-            f"this run takes {what} (about {time_needed} on one CPU core), above MAX_STEPS = "
-            f"{MAX_STEPS:.0e}: check --duration, {rpm_option} and --step-deg, or pass --force "
-            "to run it"
+            f"this run takes {what} (about {_cpu_time(steps * configs)} on one CPU core), above "
+            f"MAX_STEPS = {MAX_STEPS:.0e}: check --duration, {rpm_option} and --step-deg, or "
+            "pass --force to run it"
         )
     if step_deg > MAX_MEASURED_STEP_DEG:
         note(
@@ -207,6 +205,11 @@ def check_run_options(
             "coarsest step whose accuracy is measured (docs/solver.md): the signal may be far "
             "from the converged one"
         )
+
+
+def _cpu_time(steps: float) -> str:
+    seconds = steps * SECONDS_PER_STEP
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
 
 
 def solver_steps(rpm: float, duration: float, fs: float, step_deg: float) -> float:
