@@ -381,7 +381,7 @@ def test_step_limit_names_the_count_and_force_lifts_it(capsys, tmp_path, monkeyp
     assert (tmp_path / "x.npz").exists()
 
 
-def test_sweep_chunk_beyond_memory_is_refused_before_the_store(capsys, tmp_path, monkeypatch):
+def test_runs_beyond_memory_are_refused_before_anything_is_written(capsys, tmp_path, monkeypatch):
     simulate_module = importlib.import_module(
         "bearing_jax.simulate"
     )  # the module, not the function
@@ -393,6 +393,9 @@ def test_sweep_chunk_beyond_memory_is_refused_before_the_store(capsys, tmp_path,
     )  # fmt: skip
     assert code == 2 and "GiB" in err and "--chunk-size" in err and "--duration" in err
     assert not store.exists()
+    code, _, err = run_cli(capsys, *SIM_OUTER, "--out", str(tmp_path / "x.npz"))
+    assert code == 2 and "GiB" in err and "--duration" in err and "--fs" in err
+    assert sorted(tmp_path.iterdir()) == []
 
 
 def test_coarse_step_warning_names_the_option(capsys):
@@ -458,3 +461,14 @@ def test_argparse_errors_end_in_the_common_prefix(capsys):
     )
     assert code == 2
     assert err.strip().splitlines()[-1].startswith("bearing-jax: error: argument --rpm")
+
+
+@pytest.mark.parametrize("command, how", [("identify", "--overwrite"), ("diagnose", "another")])
+def test_existing_plot_is_refused_before_the_recording_is_read(capsys, tmp_path, command, how):
+    figure = tmp_path / "fit.png"
+    figure.write_bytes(b"the user's figure")
+    argv = [command, str(tmp_path / "missing.npz"), "--plot", str(figure)]
+    code, _, err = run_cli(capsys, *argv, *(["--fault", "outer"] if command == "identify" else []))
+    last = err.strip().splitlines()[-1]
+    assert code == 2 and "--plot" in last and "exists" in last and how in last
+    assert figure.read_bytes() == b"the user's figure"

@@ -207,11 +207,12 @@ def check_output_file(
     path: str | os.PathLike,
     *,
     suffixes: tuple[str, ...] = PLOT_SUFFIXES,
-    overwrite: bool = False,
+    overwrite: bool | None = None,
 ) -> Path:
     """The path of a file to write, checked before any work: its name ends in one of
     `suffixes`, it is not a directory, its directory exists and takes a new file, and it does
-    not exist yet (unless `overwrite`, the --overwrite option). UsageError naming `option`."""
+    not exist yet, unless `overwrite` (the --overwrite option; None: the command has none).
+    UsageError naming `option`."""
     p = Path(path)
     if p.suffix.lower() not in suffixes:
         raise UsageError(
@@ -222,10 +223,8 @@ def check_output_file(
         raise UsageError(f"{option}: {os.fspath(p)!r} is a directory, expected a file name")
     parent = _existing_parent(option, p)
     if p.exists() and not overwrite:
-        raise UsageError(
-            f"{option}: {os.fspath(p)!r} exists; pass --overwrite to replace it, or choose "
-            "another name"
-        )
+        how = "choose another name" if overwrite is None else "pass --overwrite to replace it"
+        raise UsageError(f"{option}: {os.fspath(p)!r} exists: {how}")
     check_writable(option, parent)
     return p
 
