@@ -162,14 +162,20 @@ class Diagnosis(eqx.Module):
     min_band_hz: float
 
     def as_dict(self) -> dict:
-        """The JSON form `{fault, confidence, rpm, fs, band_hz, lines: [{name, hz,
-        prominence_db}]}`, in plain Python numbers rounded for reading."""
+        """The JSON form `{fault, confidence, rpm, fs, band_hz, view, evidence_db,
+        threshold_db, family_rpm, bearing, lines: [{name, hz, prominence_db}]}`, in plain
+        Python numbers rounded for reading (`view` is `method`: "prewhitened" or "raw")."""
         return {
             "fault": self.fault,
             "confidence": round(float(self.confidence), 4),
             "rpm": round(float(self.rpm), 2),
             "fs": float(self.fs),
             "band_hz": [round(float(b), 2) for b in self.band_hz],
+            "view": self.method,
+            "evidence_db": {k: round(float(v), 2) for k, v in self.evidence_db.items()},
+            "threshold_db": float(self.threshold_db),
+            "family_rpm": {k: round(float(v), 2) for k, v in self.family_rpm.items()},
+            "bearing": self.bearing,
             "lines": [
                 {
                     "name": line.name,

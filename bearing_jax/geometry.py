@@ -236,6 +236,8 @@ BEARINGS: dict[str, BearingGeometry] = {
     )
 }
 DEFAULT_BEARING = "6205"
+ASSUMED_PRESETS = frozenset({"NTN"})
+"""Presets whose internal geometry is not published, but assumed (their `source` says how)."""
 
 _PRESET_KEYS = {name.lower(): name for name in BEARINGS}
 GEOMETRY_FILE_SUFFIX = ".toml"

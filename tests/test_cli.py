@@ -53,7 +53,7 @@ def test_frequencies_json_matches_paper(capsys, rpm, bpfo, bpfi):
     )
     assert code == 0
     freqs = json.loads(out)
-    assert set(freqs) == FREQ_KEYS
+    assert set(freqs) == FREQ_KEYS | {"geometry"} and freqs["geometry"]["name"] == "paper"
     assert round(freqs["bpfo"], 1) == bpfo
     assert round(freqs["bpfi"], 1) == bpfi
     assert freqs["fr"] == pytest.approx(rpm / 60)

@@ -46,8 +46,11 @@ EXPECTED = {
     135: "outer",
     234: "outer",
 }
-JSON_KEYS = {"fault", "confidence", "rpm", "fs", "band_hz", "lines"}
-CLI_JSON_KEYS = JSON_KEYS | {"recording", "warnings"}
+JSON_KEYS = {
+    "fault", "confidence", "rpm", "fs", "band_hz", "lines", "view", "evidence_db",
+    "threshold_db", "family_rpm", "bearing",
+}  # fmt: skip
+CLI_JSON_KEYS = JSON_KEYS | {"recording", "warnings", "geometry"}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -130,6 +133,8 @@ def test_scale_free_and_json_form():
     assert set(out) == JSON_KEYS
     assert isinstance(out["fault"], str) and isinstance(out["confidence"], float)
     assert len(out["band_hz"]) == 2
+    assert out["view"] in ("prewhitened", "raw") and out["threshold_db"] == DEFAULT_THRESHOLD_DB
+    assert set(out["evidence_db"]) == {"outer", "inner", "ball"}
     assert all(set(line) == {"name", "hz", "prominence_db"} for line in out["lines"])
     assert [line["name"] for line in out["lines"][:3]] == ["BPFO", "2BPFO", "3BPFO"]
     json.dumps(out, allow_nan=False)

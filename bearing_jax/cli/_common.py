@@ -329,19 +329,14 @@ def _source_notes(recording) -> list[str]:
 def add_recording_arguments(p: argparse.ArgumentParser) -> None:
     """The recording a subcommand reads: FILE, --rpm, --fs, --bearing, --channel and the
     variables of a .mat/.npz file (--variable, --fs-variable, --rpm-variable,
-    --shaft-hz-variable)."""
-    from ..geometry import BEARINGS
+    --shaft-hz-variable), and the bearing (`_geometry.add_geometry_arguments`)."""
+    from ._geometry import add_geometry_arguments
 
     p.add_argument("file", metavar="FILE", help="recording: .mat, .npz, .wav, .csv or .txt")
     p.add_argument(
         "--rpm", type=float, help="shaft speed (rev/min); default: the one the file stores"
     )
     p.add_argument("--fs", type=float, help="sample rate (Hz); needed for .csv/.txt files")
-    p.add_argument(
-        "--bearing",
-        choices=sorted(BEARINGS),
-        help="geometry preset; default: the CWRU catalog's for the record, else 6205",
-    )
     p.add_argument(
         "--channel",
         metavar="CH",
@@ -368,12 +363,17 @@ def add_recording_arguments(p: argparse.ArgumentParser) -> None:
         metavar="NAME",
         help=".mat/.npz variable holding the shaft rate in Hz (e.g. MFPT's bearing.rate)",
     )
+    add_geometry_arguments(
+        p,
+        default_help="default: the one a simulated record stores, the CWRU catalog's for a CWRU"
+        " record, else the 6205",
+    )
 
 
 def open_recording(args: argparse.Namespace, *, quiet: bool):
-    """The recording of `add_recording_arguments`' options: `(recording, rpm, bearing,
-    unknown)`, with `rpm` the --rpm or the file's (UsageError where neither gives one),
-    `bearing` and `unknown` as `catalog_bearing` gives them."""
+    """The recording of `add_recording_arguments`' options: `(recording, rpm, geometry)`, with
+    `rpm` the --rpm or the file's (UsageError where neither gives one) and the geometry as
+    `recording_bearing` chooses it."""
     check_positive("--rpm", args.rpm)
     check_positive("--fs", args.fs)
     for one, other in (
@@ -403,25 +403,62 @@ def open_recording(args: argparse.Namespace, *, quiet: bool):
             listed = ", ".join(f"{name} = {value:g}" for name, value in numbers.items())
             hint = f", or --rpm-variable / --shaft-hz-variable naming one of {listed}"
         raise UsageError(f"{args.file}: the file stores no shaft speed: pass --rpm (rev/min){hint}")
-    bearing, unknown = catalog_bearing(args.bearing, recording)
-    return recording, rpm, bearing, unknown
+    return recording, rpm, recording_bearing(args, recording, quiet=quiet)
 
 
 def _option(args: argparse.Namespace, option: str):
     return getattr(args, option.removeprefix("--").replace("-", "_"))
 
 
-def catalog_bearing(bearing: str | None, recording) -> tuple[str, str | None]:
-    """The geometry preset to use: `bearing` if given, else the CWRU catalog's for the record,
-    else 6205; second, the catalog's bearing where it has no preset (else None)."""
-    from ..geometry import BEARINGS
+_STORED_GEOMETRY = ("balls", "ball_diameter_m", "pitch_diameter_m", "contact_angle_rad")
+# The dimensions a simulated record stores (`bearing_jax.records`).
 
-    if bearing is not None:
-        return bearing, None
+
+def recording_bearing(args: argparse.Namespace, recording, *, quiet: bool):
+    """The `BearingGeometry` to analyse `recording` with: the options' (--bearing or the
+    dimensions), else the one a simulated record stores, else the CWRU catalog's for a CWRU
+    record, else the 6205; stderr says which where the user gave none."""
+    from ..geometry import ASSUMED_PRESETS, DEFAULT_BEARING, BearingGeometry, bearing
+    from ._geometry import geometry_from_args
+
+    geometry = geometry_from_args(args)
+    if geometry is not None:
+        return geometry
+    numbers = recording.info.get("numbers") or {}
+    if all(key in numbers for key in _STORED_GEOMETRY):
+        try:
+            geometry = BearingGeometry(
+                name="from the file",
+                n_balls=int(numbers["balls"]),
+                ball_diameter=numbers["ball_diameter_m"],
+                pitch_diameter=numbers["pitch_diameter_m"],
+                contact_angle=numbers["contact_angle_rad"],
+            )
+        except ValueError as exc:
+            raise UsageError(f"{args.file}: the bearing it stores cannot exist: {exc}") from None
+        note(f"note: bearing from the file: {_dimensions(geometry)}", quiet=quiet)
+        return geometry
     catalog = recording.info.get("bearing")
-    if catalog is None or catalog in BEARINGS:
-        return catalog or "6205", None
-    return "6205", catalog
+    if catalog is not None:
+        geometry = bearing(catalog)
+        if geometry.name in ASSUMED_PRESETS:
+            note(f"note: the CWRU catalog's bearing: {geometry.source}", quiet=quiet)
+        return geometry
+    geometry = bearing(DEFAULT_BEARING)
+    note(
+        f"note: no bearing given: assuming the {geometry.name} ({_dimensions(geometry)}); pass"
+        " --bearing NAME|FILE.toml or --balls, --ball-diameter-mm and --pitch-diameter-mm",
+        quiet=quiet,
+    )
+    return geometry
+
+
+def _dimensions(geometry) -> str:
+    sheet = geometry.as_dict()
+    return (
+        f"{sheet['balls']} balls of {sheet['ball_diameter_mm']:.4g} mm on a"
+        f" {sheet['pitch_diameter_mm']:.4g} mm pitch, {sheet['contact_angle_deg']:.4g} deg"
+    )
 
 
 # ---------------------------------------------------------------------------------------------

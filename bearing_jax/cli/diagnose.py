@@ -14,6 +14,7 @@ in `warnings`). A bad file or value exits 2 with `bearing-jax: error: ...`.
 from __future__ import annotations
 
 import argparse
+from functools import partial
 
 from ..diagnose import METHODS
 from ._common import (
@@ -24,7 +25,9 @@ from ._common import (
     open_recording,
     print_json,
     run_guarded,
+    write_atomically,
 )
+from .simulate import add_overwrite_option
 
 EPILOG = (
     "Files: CWRU .mat (fs from the record number); .mat of any layout, v7.3 included, and .npz "
@@ -48,6 +51,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--method", choices=METHODS, default="auto", help="which views (default: both)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", metavar="PNG", help="also save the diagnosis figure")
+    add_overwrite_option(p)
     return p
 
 
@@ -59,14 +63,14 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from ..diagnose import diagnose_recording
 
-    plot_path = check_output_file("--plot", args.plot) if args.plot else None
-    recording, rpm, bearing, unknown = open_recording(args, quiet=False)
-    if unknown is not None:
-        note(f"note: the catalog's bearing {unknown!r} has no preset; using 6205 (--bearing)")
+    plot_path = None
+    if args.plot:
+        plot_path = check_output_file("--plot", args.plot, overwrite=args.overwrite)
+    recording, rpm, geometry = open_recording(args, quiet=False)
     diagnosis = diagnose_recording(
         recording,
         rpm,
-        bearing=bearing,
+        bearing=geometry,
         rpm_tolerance=args.rpm_tolerance,
         method=args.method,
     )
@@ -74,10 +78,17 @@ def _run(args: argparse.Namespace) -> int:
         from ..plot.diagnosis import plot_diagnosis
 
         units = "" if recording.units == "unknown" else recording.units
-        plot_diagnosis(recording.signal, recording.fs, diagnosis, plot_path, units=units)
+        write_atomically(
+            plot_path,
+            partial(plot_diagnosis, recording.signal, recording.fs, diagnosis, units=units),
+        )
         note(f"figure saved to {plot_path}")
     if args.json:
-        described = {"recording": recording.describe(), "warnings": list(recording.warnings)}
+        described = {
+            "geometry": geometry.as_dict(),
+            "recording": recording.describe(),
+            "warnings": list(recording.warnings),
+        }
         print_json(diagnosis.as_dict() | described)
     else:
         _print_table(args.file, recording, diagnosis)

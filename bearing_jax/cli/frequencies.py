@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..geometry import BEARINGS, bearing, fault_frequencies
+from ..geometry import DEFAULT_BEARING, fault_frequencies
 from ._common import add_subcommand, check_rpm, print_json
+from ._geometry import add_geometry_arguments, geometry_from_args
 
 _NAMES = {
     "fr": "shaft rotation",
@@ -21,19 +22,29 @@ _NAMES = {
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = add_subcommand(subparsers, __doc__, run)
-    p.add_argument("--bearing", choices=sorted(BEARINGS), default="6205", help="geometry preset")
+    add_geometry_arguments(p, default_help=f"default {DEFAULT_BEARING}, CWRU's drive end")
     p.add_argument("--rpm", type=float, required=True, help="shaft speed (rev/min)")
-    p.add_argument("--json", action="store_true", help="print one JSON object (keys fr..bsf, Hz)")
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object (keys fr..bsf in Hz, and the geometry)",
+    )
     return p
 
 
 def run(args: argparse.Namespace) -> int:
     check_rpm(args.rpm)
-    freqs = fault_frequencies(bearing(args.bearing), args.rpm).as_dict()
+    geometry = geometry_from_args(args, DEFAULT_BEARING)
+    freqs = fault_frequencies(geometry, args.rpm).as_dict()
     if args.json:
-        print_json(freqs)
+        print_json(freqs | {"geometry": geometry.as_dict()})
         return 0
-    print(f"{args.bearing} bearing at {args.rpm:g} rpm")
+    sheet = geometry.as_dict()
+    print(
+        f"{geometry.name} bearing ({sheet['balls']} balls of {sheet['ball_diameter_mm']:.4g} mm"
+        f" on a {sheet['pitch_diameter_mm']:.4g} mm pitch, {sheet['contact_angle_deg']:.4g} deg)"
+        f" at {args.rpm:g} rpm"
+    )
     for key, value in freqs.items():
         print(
             f"  {key.upper():<5} {value:10.3f} Hz  {value / freqs['fr']:8.4f} x fr   {_NAMES[key]}"

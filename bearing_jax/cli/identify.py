@@ -15,7 +15,6 @@ import argparse
 from functools import partial
 
 from ..defects import NoDefect, defect_type
-from ..geometry import BEARINGS
 from ..identify.features import FITTED_FAULTS
 from ..identify.fit_model import FIT_MODELS, FitModel, choose_fit_model
 from . import _common as common
@@ -43,21 +42,8 @@ MAX_FS = 1e7
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("identify", help=HELP, description=DESCRIPTION)
-    p.add_argument("file", metavar="FILE", help="recording: .mat, .npz, .wav, .csv or .txt")
+    common.add_recording_arguments(p)
     p.add_argument("--fault", choices=FITTED_FAULTS, required=True)
-    p.add_argument("--rpm", type=float, help="shaft speed (rev/min); default: from the file")
-    p.add_argument("--fs", type=float, help="sample rate (Hz); needed for .csv/.txt")
-    p.add_argument(
-        "--bearing",
-        choices=sorted(BEARINGS),
-        default=None,
-        help="geometry preset; default: the CWRU catalog's for the record, else 6205",
-    )
-    p.add_argument(
-        "--channel",
-        default=None,
-        help="CWRU channel DE, FE or BA (default: the faulty bearing's end, DE or FE)",
-    )
     p.add_argument("--model", choices=("auto", *FIT_MODELS), default="auto", help=MODEL_HELP)
     p.add_argument(
         "--profile",
@@ -130,31 +116,19 @@ def _check_arguments(args: argparse.Namespace) -> None:
 
 
 def _load(args: argparse.Namespace):
-    """The checked recording, its speed and the bearing preset to fit it with."""
-    recording = common.load_fault_channel(
-        args.file, args.channel, args.fs, args.rpm, quiet=args.quiet
-    )
-    rpm = args.rpm if args.rpm is not None else recording.rpm
-    if rpm is None:
-        raise common.UsageError(f"{args.file} stores no shaft speed: pass --rpm")
-    bearing_name, unknown = common.catalog_bearing(args.bearing, recording)
-    if unknown is not None:
-        # The fault frequencies, the contact and the width's angle all follow the geometry.
-        raise common.UsageError(
-            f"the CWRU catalog's bearing for {args.file} is {unknown!r}, whose geometry has no"
-            f" preset: pass --bearing ({', '.join(sorted(BEARINGS))}) to fit with one anyway"
-        )
+    """The checked recording, its speed and the bearing geometry to fit it with."""
+    recording, rpm, geometry = common.open_recording(args, quiet=args.quiet)
     _check_catalog(args, recording.info)
     if not args.force:
-        rpm = _check_diagnosis(args, recording, rpm, bearing_name)
-    return recording, rpm, bearing_name
+        rpm = _check_diagnosis(args, recording, rpm, geometry)
+    return recording, rpm, geometry
 
 
-def _check_diagnosis(args, recording, rpm: float, bearing_name: str) -> float:
+def _check_diagnosis(args, recording, rpm: float, geometry) -> float:
     """Refuse a fault the diagnosis contradicts; return the speed it refines from the lines."""
     from ..diagnose import diagnose
 
-    found = diagnose(recording.signal, recording.fs, rpm, bearing=bearing_name)
+    found = diagnose(recording.signal, recording.fs, rpm, bearing=geometry)
     if (
         found.fault in FITTED_FAULTS
         and found.fault != args.fault
@@ -168,7 +142,7 @@ def _check_diagnosis(args, recording, rpm: float, bearing_name: str) -> float:
     return found.rpm
 
 
-def _fit(args, recording, rpm: float, bearing_name: str, model: FitModel):
+def _fit(args, recording, rpm: float, geometry, model: FitModel):
     from ..identify import identify
 
     settings = {"n_starts": args.starts, "max_iterations": args.max_iterations}
@@ -185,7 +159,7 @@ def _fit(args, recording, rpm: float, bearing_name: str, model: FitModel):
             recording.fs,
             rpm,
             fault=args.fault,
-            bearing_name=bearing_name,
+            bearing_name=geometry,
             params=model.params,
             options=model.options(**settings),
             progress=report,
@@ -206,11 +180,11 @@ def _print_result(out: dict, as_json: bool) -> None:
     )
 
 
-def _note_interval(recording, rpm: float, bearing_name: str, quiet: bool) -> None:
+def _note_interval(recording, rpm: float, geometry, quiet: bool) -> None:
     """The model-free entry-exit interval, as a check of the fitted width."""
     from ..identify.interval import entry_exit_interval
 
-    iv = entry_exit_interval(recording.signal, recording.fs, rpm, bearing_name=bearing_name)
+    iv = entry_exit_interval(recording.signal, recording.fs, rpm, bearing_name=geometry)
     if iv.resolved:
         common.note(
             f"model-free check: entry-exit interval {iv.interval_s * 1e3:.3f} ms, i.e. a width of"
@@ -230,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
     plot = None
     if args.plot is not None:
         plot = common.check_output_file("--plot", args.plot, overwrite=args.overwrite)
-    recording, rpm, bearing_name = _load(args)
+    recording, rpm, geometry = _load(args)
     catalog_record = "fault" in recording.info
     name, model = choose_fit_model(args.model, catalog_record=catalog_record)
     why = ""
@@ -241,13 +215,13 @@ def run(args: argparse.Namespace) -> int:
         f" model ({model.description()}{why}) ...",
         quiet=args.quiet,
     )
-    result = _fit(args, recording, rpm, bearing_name, model)
+    result = _fit(args, recording, rpm, geometry, model)
     if plot is not None:
         from ..plot.identify import plot_identification
 
         common.write_atomically(plot, partial(plot_identification, result))
-    _print_result(result.as_dict(), args.json)
-    _note_interval(recording, rpm, bearing_name, args.quiet)
+    _print_result(result.as_dict() | {"geometry": geometry.as_dict()}, args.json)
+    _note_interval(recording, rpm, geometry, args.quiet)
     for warning in result.warnings():
         common.note(f"warning: {warning}", quiet=False)
     return 0 if result.converged else 1

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH
 from ..defects import FAULTS, NoDefect, defect_type
-from ..geometry import BEARINGS, bearing
+from ..geometry import DEFAULT_BEARING, BearingGeometry, bearing
 from ..records import SensorNoise, make_defect, save_record, simulate_record
 from ..simulate import (
     DEFAULT_MAX_STEPS,
@@ -43,6 +43,7 @@ from ._common import (
     print_json,
     write_atomically,
 )
+from ._geometry import add_geometry_arguments, geometry_from_args
 
 DEFAULT_WIDTH_MM = 0.356  # CWRU's 0.014" pit
 DEFAULT_DEPTH_UM = 3.0  # a little under the 4 um a 7.94 mm ball can sink into 0.356 mm
@@ -121,12 +122,6 @@ def add_run_options(p: argparse.ArgumentParser, *, duration: float = 1.0) -> Non
         help="sample rate (Hz, default 12000, CWRU's)",
     )
     p.add_argument(
-        "--bearing",
-        choices=sorted(BEARINGS),
-        default="6205",
-        help="geometry preset (default 6205, CWRU's drive end)",
-    )
-    p.add_argument(
         "--step-deg",
         type=float,
         default=DEFAULT_STEP_DEG,
@@ -139,6 +134,16 @@ def add_run_options(p: argparse.ArgumentParser, *, duration: float = 1.0) -> Non
         help=f"run even above MAX_STEPS = {MAX_STEPS:.0e} solver steps per configuration (about "
         f"{_cpu_time(MAX_STEPS)} on one CPU core)",
     )
+
+    add_geometry_arguments(p, default_help=f"default {DEFAULT_BEARING}, CWRU's drive end")
+
+
+def run_geometry(args: argparse.Namespace) -> BearingGeometry:
+    """The bearing of the run options (`_geometry.geometry_from_args`; default the 6205),
+    resolved once and kept as `args.geometry`."""
+    if getattr(args, "geometry", None) is None:
+        args.geometry = geometry_from_args(args, DEFAULT_BEARING)
+    return args.geometry
 
 
 def add_overwrite_option(p: argparse.ArgumentParser) -> None:
@@ -238,7 +243,7 @@ def step_warning_as_option():
 
 def check_defect_fits(
     fault: str,
-    bearing_name: str,
+    geometry: BearingGeometry,
     width_mm: float,
     depth_um: float,
     *,
@@ -250,7 +255,7 @@ def check_defect_fits(
     cls = defect_type(fault)
     if cls is NoDefect:
         return
-    geometry = bearing(bearing_name)
+    geometry = bearing(geometry)
     spacing_mm = geometry.ball_spacing * float(cls(1.0, 0.0).race_radius(geometry)) * 1e3
     if width_mm >= spacing_mm:
         raise UsageError(
@@ -269,7 +274,9 @@ def simulate_args(
     defect = make_defect(fault, args.width_mm * 1e-3, args.depth_um * 1e-6)
     noise = _noise(args)
     label = label or f"simulating {defect_type(fault).description}"
-    run = dict(duration=args.duration, fs=args.fs, bearing=args.bearing, step_deg=args.step_deg)
+    run = dict(
+        duration=args.duration, fs=args.fs, bearing=run_geometry(args), step_deg=args.step_deg
+    )
     with ProgressBar(label, enabled=not args.quiet) as bar, step_warning_as_option():
         progress = None if args.quiet else bar
         return simulate_record(defect, rpm=args.rpm, **run, noise=noise, progress=progress)
@@ -280,7 +287,7 @@ def check_simulate_args(args: argparse.Namespace, fault: str) -> None:
     runs (UsageError naming the option)."""
     check_positive("--width-mm", args.width_mm)
     check_nonnegative("--depth-um", args.depth_um)
-    check_defect_fits(fault, args.bearing, args.width_mm, args.depth_um)
+    check_defect_fits(fault, run_geometry(args), args.width_mm, args.depth_um)
     check_rpm(args.rpm)
     check_run_options(args, args.rpm)
     _noise(args)
@@ -319,7 +326,7 @@ def run(args: argparse.Namespace) -> int:
 
         signal = record["signal"]
         write_atomically(
-            plot, partial(plot_simulation, signal, args.fs, args.rpm, args.bearing, args.fault)
+            plot, partial(plot_simulation, signal, args.fs, args.rpm, args.geometry, args.fault)
         )
     clean_rms = rms(clean)
     noise = record["signal"] - clean
@@ -336,6 +343,7 @@ def run(args: argparse.Namespace) -> int:
                 "rms_clean": clean_rms,
                 "noise_rms": rms(noise) if noisy else 0.0,
                 "seconds": seconds,
+                "geometry": args.geometry.as_dict(),
             }
         )
         return 0

@@ -32,6 +32,7 @@ from .simulate import (
     add_run_options,
     check_defect_fits,
     check_run_options,
+    run_geometry,
     step_warning_as_option,
 )
 
@@ -148,7 +149,7 @@ def check_chunk_memory(args: argparse.Namespace, rpms: list[float], n_devices: i
             defect,
             rpm=rpm,
             step_rpm=max(rpms),
-            bearing_name=args.bearing,
+            bearing_name=args.geometry,
             throw=False,
             checks=False,
             **run,
@@ -171,7 +172,7 @@ def run(args: argparse.Namespace) -> int:
     rpms = parse_list("--rpms", args.rpms, at_most=MAX_RPM)
     check_defect_fits(
         args.fault,
-        args.bearing,
+        run_geometry(args),
         max(widths_mm),
         max(depths_um),
         width_option="--widths-mm",
@@ -207,7 +208,7 @@ def run(args: argparse.Namespace) -> int:
             chunk_size=args.chunk_size,
             store=out,
             signals=args.signals,
-            bearing=args.bearing,
+            bearing=args.geometry,
             step_deg=args.step_deg,
             progress=progress,
             devices=devices,
@@ -222,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
                 "shape": list(result.shape),
                 "line_amplitude": amplitude.tolist(),
                 "seconds": seconds,
+                "geometry": args.geometry.as_dict(),
             }
         )
         return 0
