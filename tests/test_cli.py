@@ -463,7 +463,7 @@ def test_argparse_errors_end_in_the_common_prefix(capsys):
     assert err.strip().splitlines()[-1].startswith("bearing-jax: error: argument --rpm")
 
 
-@pytest.mark.parametrize("command, how", [("identify", "--overwrite"), ("diagnose", "another")])
+@pytest.mark.parametrize("command, how", [("identify", "--overwrite"), ("diagnose", "--overwrite")])
 def test_existing_plot_is_refused_before_the_recording_is_read(capsys, tmp_path, command, how):
     figure = tmp_path / "fit.png"
     figure.write_bytes(b"the user's figure")

@@ -323,7 +323,7 @@ def test_cli_identify_bad_input_exits_2(tmp_path, capsys, recording):
 
 def test_cli_identify_follows_the_cwru_catalog(tmp_path, capsys, recording):
     # Before any fitting: a record the catalog lists as a ball fault, a healthy bearing or the
-    # other race is refused, and one of the NTN bearing (no preset geometry) needs --bearing.
+    # other race is refused.
     import scipy.io
 
     def record(number: int) -> str:
@@ -341,9 +341,11 @@ def test_cli_identify_follows_the_cwru_catalog(tmp_path, capsys, recording):
         assert main(["identify", record(number), "--fault", fault]) == 2
         err = capsys.readouterr().err
         assert said in err and "--force" in err and "Traceback" not in err
-    assert main(["identify", record(3001), "--fault", "inner"]) == 2
+    # Record 3001 (an inner-race fault of the NTN bearing, whose internal geometry CWRU does
+    # not publish): the note says the 6205's is assumed, before the catalog's refusal.
+    assert main(["identify", record(3001), "--fault", "outer"]) == 2
     err = capsys.readouterr().err
-    assert "'NTN'" in err and "--bearing" in err
+    assert "NTN" in err and "6205" in err and "an inner-race fault" in err
 
 
 def test_cli_identify_warns_of_an_outer_race_defect_outside_the_load_zone(capsys):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 from functools import partial
 
+from ..geometry import bearing
 from ..records import save_record
 from ._common import (
     NPZ_SUFFIXES,
@@ -58,7 +59,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.set_defaults(
         width_mm=DEFAULT_WIDTH_MM,
         depth_um=DEFAULT_DEPTH_UM,
-        bearing=BEARING,
+        geometry=bearing(BEARING),
         step_deg=STEP_DEG,
         noise_snr_db=None,
         noise_rms=None,
