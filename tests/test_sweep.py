@@ -239,7 +239,8 @@ def test_cli_json(reference, tmp_path, capsys):
     stdout, stderr = capsys.readouterr()
     assert code == 0, stderr
     value = json.loads(stdout)
-    assert set(value) == {"devices", "shape", "line_amplitude", "seconds"}
+    assert set(value) == {"devices", "shape", "line_amplitude", "seconds", "geometry"}
+    assert value["geometry"]["name"] == "6205"
     assert value["devices"] == 1 and value["shape"] == [2, 2, 2] and value["seconds"] > 0
     amp = np.asarray(value["line_amplitude"])  # [width][depth][rpm]
     np.testing.assert_allclose(
