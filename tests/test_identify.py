@@ -390,7 +390,7 @@ def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
     assert main(argv) == 0
     captured = capsys.readouterr()
     out = json.loads(captured.out)  # stdout is exactly one JSON value
-    assert set(out) == set(IDENTIFY_KEYS)
+    assert set(out) == set(IDENTIFY_KEYS) | {"geometry"}
     assert out["converged"] is True
     assert abs(out["width_mm"] / (TRUE_WIDTH * 1e3) - 1) < 0.05
     assert abs(out["depth_um"] / (TRUE_DEPTH * 1e6) - 1) < 0.10
