@@ -126,6 +126,26 @@ def solver_step(rpm: float, fs: float, step_deg: float, oversample: int) -> tupl
     return n_sub, internal / n_sub
 
 
+def _run_size(step_rpm, fs, duration, step_deg, oversample) -> tuple[int, float, int]:
+    """Sub-steps per internal sample, the step (s) and the output samples of a run: ValueError
+    for a sample rate above the solver's or too few samples (ZeroDivisionError or
+    OverflowError where the numbers are beyond float64)."""
+    n_sub, dt = solver_step(step_rpm, fs, step_deg, oversample)
+    requested_dt = step_deg / 360.0 / (step_rpm / 60.0)
+    if 1.0 / fs < requested_dt:
+        raise ValueError(
+            f"fs = {fs:g} Hz is above the solver rate ({1.0 / requested_dt:.4g} Hz at "
+            f"step_deg = {step_deg:g} and {step_rpm:g} rpm): lower fs or step_deg"
+        )
+    n_out = max(1, round(duration * fs))
+    if n_out < MIN_OUTPUT_SAMPLES:
+        raise ValueError(
+            f"duration = {duration:g} s gives {n_out} samples at fs = {fs:g} Hz: at least "
+            f"{MIN_OUTPUT_SAMPLES} are needed (duration >= {MIN_OUTPUT_SAMPLES / fs:.3g} s)"
+        )
+    return n_sub, dt, n_out
+
+
 @float64_by_default
 def simulate(
     defect: AbstractDefect | None = None,
@@ -266,19 +286,14 @@ def _prepare(
         step_rpm = float(np.max(np.asarray(rpm)))  # the fastest of a batch
     step_rpm = _check_positive("step_rpm", step_rpm)
 
-    n_sub, dt = solver_step(step_rpm, fs, step_deg, oversample)
-    requested_dt = step_deg / 360.0 / (step_rpm / 60.0)
-    if 1.0 / fs < requested_dt:
+    try:
+        n_sub, dt, n_out = _run_size(step_rpm, fs, duration, step_deg, oversample)
+    except (ZeroDivisionError, OverflowError):
         raise ValueError(
-            f"fs = {fs:g} Hz is above the solver rate ({1.0 / requested_dt:.4g} Hz at "
-            f"step_deg = {step_deg:g} and {step_rpm:g} rpm): lower fs or step_deg"
-        )
-    n_out = max(1, round(duration * fs))
-    if n_out < MIN_OUTPUT_SAMPLES:
-        raise ValueError(
-            f"duration = {duration:g} s gives {n_out} samples at fs = {fs:g} Hz: at least "
-            f"{MIN_OUTPUT_SAMPLES} are needed (duration >= {MIN_OUTPUT_SAMPLES / fs:.3g} s)"
-        )
+            f"rpm = {step_rpm:g}, fs = {fs:g}, duration = {duration:g} and step_deg ="
+            f" {step_deg:g} give no finite number of solver steps: check their units (rev/min,"
+            " Hz, s, deg)"
+        ) from None
     if step_deg > MAX_MEASURED_STEP_DEG:
         warnings.warn(
             f"step_deg = {step_deg:g} is coarser than {MAX_MEASURED_STEP_DEG} deg, the coarsest "
@@ -300,12 +315,17 @@ def _prepare(
     return model, jnp.asarray(dt, dtype), grid, pending
 
 
+def _count(n: int) -> str:
+    """A whole number for a message, in 3 digits (an int beyond float64 as its power of 10)."""
+    return f"{n:.3g}" if n < 1e300 else f"1e{len(str(n)) - 1}"
+
+
 def _check_size(model: BearingModel, grid: _Grid, max_steps: int | None) -> None:
     """Refuse a run above `max_steps` RK4 steps, or one whose arrays exceed the memory."""
     steps = grid.n_internal * grid.n_sub
     if max_steps is not None and steps > max_steps:
         raise ValueError(
-            f"this run takes {steps:.3g} solver steps per configuration, above "
+            f"this run takes {_count(steps)} solver steps per configuration, above "
             f"max_steps = {max_steps:.3g}: check rpm, duration and step_deg, or pass a larger "
             "max_steps (None for no limit)"
         )

@@ -234,3 +234,20 @@ def test_runs_too_long_or_too_large_are_refused_before_they_start():
         bj.simulate(defect, rpm=1e7, duration=1.0)
     with pytest.raises(ValueError, match="GiB"):
         bj.simulate(defect, rpm=RPM, duration=1e7, max_steps=None)
+
+
+@pytest.mark.parametrize(
+    "overrides, words",
+    [
+        ({"duration": 1e308}, "no finite number of solver steps"),
+        ({"fs": 1e-320}, "no finite number of solver steps"),
+        ({"rpm": 5e-324}, "no finite number of solver steps"),
+        ({"step_deg": 5e-324}, "no finite number of solver steps"),
+        ({"rpm": 1e308}, "solver steps per configuration, above max_steps"),
+    ],
+)
+def test_numbers_beyond_float64_are_refused_by_name(overrides, words):
+    # Not an OverflowError or ZeroDivisionError from the step arithmetic: a ValueError naming why.
+    args = {"rpm": 1750.0, "duration": 0.05, "fs": 12_000.0} | overrides
+    with pytest.raises(ValueError, match=words):
+        bj.simulate(bj.OuterRaceDefect(3e-4, 3e-6), **args)
