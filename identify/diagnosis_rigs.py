@@ -140,13 +140,10 @@ def markdown(results: list[dict], info: dict) -> str:
     lines += ["", "| confidence | calls | right |", "|---|---|---|"]
     for row in calibration(results):
         lines.append(f"| {row['lo']:g}-{row['hi']:g} | {row['calls']} | {row['right']} |")
-    wrong = [r for r in results if not r["right"] and r["confidence"] > 0.5]
-    lines += [
-        "",
-        f"{sum(r['right'] for r in results)} of {len(results)} named right; "
-        f"{len(wrong)} wrong call(s) with confidence above 0.5.",
-    ]
-    return "\n".join(lines) + "\n"
+    wrong = sum(not r["right"] and r["confidence"] > 0.5 for r in results)
+    right = sum(r["right"] for r in results)
+    summary = f"{right} of {len(results)} named right; {wrong} wrong call(s) above confidence 0.5."
+    return "\n".join([*lines, "", summary]) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
