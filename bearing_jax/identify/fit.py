@@ -15,10 +15,16 @@ The recording's features are averaged over windows as long as the simulated one
 (`features.recording_features`), so model and recording are read alike; the evaluation is
 jitted once per recording shape (`problem`).
 
-Multi-start: the loss at several initial guesses is evaluated in one vmapped batch of
-simulations and the fit starts from the best. Stopping: the relative loss decrease and the
-step both fall below tolerances (converged), or the iteration budget runs out (not
-converged). Uncertainty: the Laplace / Gauss-Newton covariance s^2 (J^T J)^-1 at the optimum
+Multi-start: the loss at several initial guesses is evaluated in vmapped batches of
+simulations and the fit starts from the best. The guesses are the default start, a spread
+across the search box and, where the recording resolves an entry-exit interval wider than
+`SCAN_MIN_WIDTH` (a spall of millimetres), a scan of widths around the width it implies
+(`_interval_scan`): a long defect's loss is a narrow valley in width (the entry and exit
+events' spectra beat at 1 / interval, so a few per cent off the width the lines' pattern is
+another one), which a spread across the box does not find.
+
+Stopping: the relative loss decrease and the step both fall below tolerances (converged),
+or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton covariance s^2 (J^T J)^-1 at the optimum
 (`uncertainty.laplace_std`), mapped to physical units through the bounded parameterisation.
 """
 
@@ -33,9 +39,11 @@ import numpy as np
 import optax
 
 from .._precision import float64_by_default
+from ..defects import max_drop
 from ..geometry import BearingGeometry
 from ..model import ModelParameters
 from .features import FeatureSpec
+from .interval import BAND_HI_FRACTION, DEFAULT_MAX_WIDTH, entry_exit_interval
 from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
@@ -57,6 +65,15 @@ START_SEED = 0
 # A relative decrease below `rtol` counts as converged only with a step below this many
 # `step_tol` (a slow, long step is still going somewhere).
 SLOW_STEP_FACTOR = 10
+# The interval scan: only for an interval wider than the widest the default read-out searches
+# (below that the spread across the box finds the valley), over this range of multiples of
+# the interval's width (the read-out lands within -40 to +40 % of a long spall's width: the
+# ball profile's gradual entry and exit shorten it), in width steps of the distance the
+# contact point rolls in 1 / (SCAN_STEPS_PER_PERIOD f_hi), f_hi the highest frequency the
+# features read (a valley is about 1 / (2 f_hi) of interval wide, measured).
+SCAN_MIN_WIDTH = DEFAULT_MAX_WIDTH
+SCAN_RANGE = (0.55, 1.8)
+SCAN_STEPS_PER_PERIOD = 3.0
 _TINY = 1e-300
 
 
@@ -69,7 +86,7 @@ def identify(
     fault: str,
     bearing_name: BearingGeometry | str = "6205",
     params: ModelParameters | None = None,
-    bounds: Bounds = Bounds(),  # noqa: B008 (immutable module)
+    bounds: Bounds | None = None,
     weights: LossWeights = LossWeights(),  # noqa: B008
     options: IdentifyOptions = IdentifyOptions(),  # noqa: B008
     spec: FeatureSpec | None = None,
@@ -83,7 +100,9 @@ def identify(
         fault: "outer" or "inner".
         bearing_name, params: the model (defaults: the 6205 and `ModelParameters()`; see
             `FitModel` for the presets).
-        bounds: the search box (and whether the speed is fitted).
+        bounds: the search box (and whether the speed is fitted); None:
+            `Bounds.for_bearing(bearing_name, fault)`, from 0.05 mm to just below the ball
+            spacing, and up to the depth a ball reaches at that width.
         weights: the feature groups' weights in the loss. options: see `IdentifyOptions`.
         spec: the features read (default: `FeatureSpec.for_recording`).
         progress: called as progress(iteration, loss) after each iteration (iteration 0:
@@ -91,11 +110,15 @@ def identify(
     """
     t_start = time.perf_counter()
     fs, rpm = float(fs), float(rpm)
+    if bounds is None:
+        bounds = Bounds.for_bearing(bearing_name, fault)
     evaluator = Evaluator.create(
         signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec
     )
     starts = _starts(options, bounds, rpm)
-    u = starts[int(np.argmin(evaluator.start_losses(starts)))] if len(starts) > 1 else starts[0]
+    scan = _interval_scan(signal, fs, rpm, evaluator.problem.geometry, bounds, options)
+    starts = np.concatenate([starts, scan]) if len(scan) else starts
+    u = starts[int(np.argmin(_start_losses(evaluator, starts, options)))]
     u, ev, history, converged = _minimise(evaluator, u, options, progress)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     p = to_physical(jnp.asarray(u), bounds, rpm)
@@ -179,6 +202,8 @@ def linearised_estimate(
     if args.pop("progress") is not None:
         raise TypeError("linearised_estimate takes no progress callback")
     fs, rpm, bounds = float(fs), float(rpm), args["bounds"]
+    if bounds is None:
+        bounds = args["bounds"] = Bounds.for_bearing(args["bearing_name"], fault)
     evaluator = Evaluator.create(**{**args, "fs": fs, "rpm": rpm})
     u = to_unconstrained(width, depth, bounds, rpm, rpm)
     _, ev, _ = evaluator.at_prediction(u)
@@ -202,3 +227,41 @@ def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:
             frac = np.clip(frac + rng.uniform(-START_JITTER, START_JITTER, 2), *START_LIMITS)
             guesses.append(tuple(np.exp(lo + frac * (hi - lo))))
     return np.stack([np.asarray(to_unconstrained(w, d, bounds, rpm, rpm)) for w, d in guesses])
+
+
+def _start_losses(evaluator: Evaluator, starts: np.ndarray, options: IdentifyOptions):
+    """The loss at each start, in vmapped batches of `options.n_starts` rows (one compiled
+    shape however many starts the scan adds; the last batch padded with its first row)."""
+    if len(starts) == 1:
+        return np.zeros(1)
+    size = max(min(options.n_starts, len(starts)), 1)
+    losses = []
+    for lo in range(0, len(starts), size):
+        batch = starts[lo : lo + size]
+        padded = np.concatenate([batch, np.repeat(batch[:1], size - len(batch), axis=0)])
+        losses.append(evaluator.start_losses(padded)[: len(batch)])
+    return np.concatenate(losses)
+
+
+def _interval_scan(signal, fs, rpm, geometry, bounds: Bounds, options: IdentifyOptions):
+    """Starts at widths around the entry-exit interval's width, read up to the box's widest
+    width, where it is wider than `SCAN_MIN_WIDTH` (none otherwise, or with
+    `options.interval_scan` 0): `SCAN_RANGE` of it in steps a fraction of the loss valley's
+    width, at most `options.interval_scan` of them, each at the geometric mean of the box's
+    lowest depth and the depth a ball reaches at that width (the valley shows at any depth
+    the ball is unloaded at, measured)."""
+    if options.interval_scan < 1 or bounds.width[1] <= SCAN_MIN_WIDTH:
+        return np.zeros((0, bounds.n_params))
+    x = np.asarray(signal, dtype=np.float64)
+    iv = entry_exit_interval(x, fs, rpm, bearing_name=geometry, max_width=bounds.width[1])
+    if not iv.resolved or iv.width_m <= SCAN_MIN_WIDTH:
+        return np.zeros((0, bounds.n_params))
+    lo = max(SCAN_RANGE[0] * iv.width_m, bounds.width[0])
+    hi = min(SCAN_RANGE[1] * iv.width_m, bounds.width[1] * START_LIMITS[1])
+    step = iv.rolling_speed / (SCAN_STEPS_PER_PERIOD * BAND_HI_FRACTION * fs)
+    n = int(np.clip(np.ceil((hi - lo) / step) + 1, 1, options.interval_scan))
+    widths = np.linspace(lo, hi, n)
+    reach = np.minimum(np.asarray(max_drop(widths, geometry.ball_diameter)), bounds.depth[1])
+    depths = np.sqrt(bounds.depth[0] * np.maximum(reach, bounds.depth[0]))
+    pairs = zip(widths, depths, strict=True)
+    return np.stack([np.asarray(to_unconstrained(w, d, bounds, rpm, rpm)) for w, d in pairs])

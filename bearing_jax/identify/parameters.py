@@ -1,5 +1,9 @@
 """Bounded parameterisation of the fitted defect: width, extra clearance d_r, and speed.
 
+`Bounds.for_bearing` is the search box `identify` uses by default: widths from 0.05 mm up to
+just below the ball spacing on the faulty race (the widest defect `simulate` takes) and depths
+up to the drop a ball can reach into a pit that wide (`defects.max_drop`).
+
 The optimiser works on unconstrained numbers u; each parameter is
 `lo * (hi / lo) ** sigmoid(u)`: always inside its bounds, log-uniform in u's scale (widths
 and depths span decades), and smooth, so gradients pass. The speed, when fitted, is
@@ -12,6 +16,17 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 from jax import Array
+
+from ..defects import defect_type, max_drop
+from ..geometry import BearingGeometry, bearing
+
+# The default box's lower corner: 0.05 mm (below what a 48 kHz recording resolves) and
+# 0.2 um of extra clearance (about a tenth of the 6205's static contact deflection).
+MIN_WIDTH = 0.05e-3
+MIN_DEPTH = 0.2e-6
+# Its widest defect: this fraction of the arc between neighbouring balls on the faulty race
+# (`simulate` refuses a defect as wide as the spacing: two balls would sit in it at once).
+MAX_WIDTH_FRACTION = 0.95
 
 
 class Bounds(eqx.Module):
@@ -33,6 +48,21 @@ class Bounds(eqx.Module):
                 raise ValueError(f"{name} bounds must satisfy 0 < lo < hi, got {(lo, hi)}")
         if not 0 <= self.rpm_tolerance < 0.2:
             raise ValueError(f"rpm_tolerance must be in [0, 0.2), got {self.rpm_tolerance}")
+
+    @classmethod
+    def for_bearing(
+        cls, geometry: BearingGeometry | str, fault: str, *, rpm_tolerance: float = 0.0
+    ) -> Bounds:
+        """The default search box for a `fault` ("outer" or "inner") of bearing `geometry`:
+        width from `MIN_WIDTH` to `MAX_WIDTH_FRACTION` of the ball spacing on that race
+        (15.6 mm on the 6205's outer race, 10.3 mm on its inner race), depth from
+        `MIN_DEPTH` to `max_drop` of that width (the ball radius, once the pit is wider than
+        the ball)."""
+        g = bearing(geometry)
+        radius = float(defect_type(fault)(1e-3, 0.0).race_radius(g))
+        widest = MAX_WIDTH_FRACTION * g.ball_spacing * radius
+        deepest = float(max_drop(widest, g.ball_diameter))
+        return cls((MIN_WIDTH, widest), (MIN_DEPTH, deepest), rpm_tolerance)
 
     @property
     def n_params(self) -> int:
