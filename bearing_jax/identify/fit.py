@@ -24,8 +24,9 @@ events' spectra beat at 1 / interval, so a few per cent off the width the lines'
 another one), which a spread across the box does not find.
 
 Stopping: the relative loss decrease and the step both fall below tolerances (converged),
-or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton covariance s^2 (J^T J)^-1 at the optimum
-(`uncertainty.laplace_std`), mapped to physical units through the bounded parameterisation.
+or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton
+covariance s^2 (J^T J)^-1 at the optimum (`uncertainty.laplace_std`), mapped to physical
+units through the bounded parameterisation.
 """
 
 from __future__ import annotations
