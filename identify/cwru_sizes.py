@@ -228,8 +228,8 @@ def _below(a: float, b: float) -> bool:
     return a < b * (1.0 - ORDER_MARGIN)
 
 
-def _at_bound(width: float) -> bool:
-    lo, hi = Bounds().width
+def _at_bound(width: float, fault: str) -> bool:
+    lo, hi = Bounds.for_bearing("6205", fault).width
     return width < lo * 1.01 or width > hi * 0.99
 
 
@@ -261,7 +261,7 @@ def _row(r: dict) -> list[str]:
     head += [f"{r['fs'] / 1e3:g}", f"{r['rpm']:.1f}", r["config"]]
     if "error" in r:
         return [*head, f"failed: {r['error'][:60]}"]
-    bound = " (bound)" if _at_bound(r["width_est"]) else ""
+    bound = " (bound)" if _at_bound(r["width_est"], r["fault"]) else ""
     width = f"{r['width_est'] * 1e3:.3f}{bound} +- {_num(r['width_std'], 1e3)}"
     depth = f"{r['depth_est'] * 1e6:.2f} +- {_num(r['depth_std'], 1e6)}"
     fit = ["yes" if r["converged"] else "NO", str(r["iterations"])]

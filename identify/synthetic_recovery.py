@@ -9,16 +9,24 @@ for.
 
 Targets: width within 5 %, d_r within 10 %, a fit under 60 s.
 
+`--sizes large` draws spalls of 1-4 mm instead (d_r 10-60 um), at 600, 1200 and 1800 rpm in
+turn, on the outer and the inner race in turn, noise-free and at 20 dB SNR, at 12 kHz, from
+recordings of 2 s, simulated and fitted with the ball profile (a ball cannot follow a flat
+step of tens of micrometres: docs/identification.md). Its target is the width within 5 %; its
+d_r is reported, not a target: once the ball is off the race (a few micrometres into the pit)
+the recording no longer depends on how much deeper the pit goes.
+
     .venv/bin/python identify/synthetic_recovery.py --out /tmp/sr              # 16 cases
+    .venv/bin/python identify/synthetic_recovery.py --sizes large --cases 8 --out /tmp/sr
     .venv/bin/python identify/synthetic_recovery.py --fault inner --out /tmp/sr --readme
     .venv/bin/python identify/synthetic_recovery.py --quick --out /tmp/sr      # smoke test
 
 Writes `synthetic_recovery.md` (a markdown table and the summary) and `synthetic_recovery.json`
-(`--fault inner` adds `_inner` to both names, a `--duration` or `--seed` other than 4 s and 2024
-`_16s` or `_seed7`), with `--readme` also the section of that name in identify/README.md;
-progress goes to stderr. The recording and the fit use the same model (flat profile,
-`ModelParameters()`), so this measures the optimiser and the features, not the model's fidelity
-to real bearings (`cwru_sizes.py` does that).
+(`--fault inner` adds `_inner` to both names, `--sizes large` `_large`, a `--duration` or
+`--seed` other than 4 s (large: 2 s) and 2024 `_16s` or `_seed7`), with `--readme` also the
+section of that name in identify/README.md; progress goes to stderr. The recording and the fit
+use the same model (flat profile, or `--profile`; `ModelParameters()`), so this measures the
+optimiser and the features, not the model's fidelity to real bearings (`cwru_sizes.py` does that).
 """
 
 from __future__ import annotations
@@ -44,6 +52,15 @@ SNRS_DB = (None, 20.0, 10.0, 3.0)  # None: noise-free
 TARGET_WIDTH_PCT = 5.0
 TARGET_DEPTH_PCT = 10.0
 TARGET_SECONDS = 60.0
+# `--sizes large`: millimetre spalls, both races, three speeds, 12 kHz, none and 20 dB.
+LARGE_WIDTH_MM = (1.0, 4.0)
+LARGE_DEPTH_UM = (10.0, 60.0)
+LARGE_RPMS = (600.0, 1200.0, 1800.0)
+LARGE_FAULTS = ("outer", "inner")
+LARGE_SNRS_DB = (None, 20.0)
+LARGE_FS_HZ = 12_000.0
+LARGE_DURATION = 2.0
+LARGE_PROFILE = "ball"
 
 
 def draw_cases(n: int, seed: int, rates=RATES_HZ, snrs=SNRS_DB) -> list[dict]:
@@ -72,14 +89,39 @@ def draw_cases(n: int, seed: int, rates=RATES_HZ, snrs=SNRS_DB) -> list[dict]:
     return cases
 
 
+def draw_large_cases(n: int, seed: int) -> list[dict]:
+    """`n` millimetre spalls: width and d_r drawn at random (log-uniform d_r), the speed, the
+    race and the noise level in turn (case k: `LARGE_RPMS[k % 3]`, `LARGE_FAULTS[k % 2]`,
+    `LARGE_SNRS_DB[k // 2 % 2]`), so 6 cases cover every speed and race."""
+    cases = []
+    for i in range(n):
+        rng = np.random.default_rng([seed, 2000 + i])
+        cases.append(
+            {
+                "case": i + 1,
+                "fault": LARGE_FAULTS[i % len(LARGE_FAULTS)],
+                "fs": LARGE_FS_HZ,
+                "snr_db": LARGE_SNRS_DB[i // 2 % len(LARGE_SNRS_DB)],
+                "width": float(rng.uniform(*LARGE_WIDTH_MM)) * 1e-3,
+                "depth": float(math.exp(rng.uniform(*np.log(LARGE_DEPTH_UM)))) * 1e-6,
+                "rpm": LARGE_RPMS[i % len(LARGE_RPMS)],
+                "noise_seed": int(rng.integers(2**31)),
+            }
+        )
+    return cases
+
+
 def simulate_case(case: dict, fault: str, duration: float, profile: str):
     """The noise-free recording of `case` (`duration` s, the `fault`'s defect type)."""
     defect = bj.defect_type(fault)(case["width"], case["depth"], profile=profile)
     return bj.simulate(defect, rpm=case["rpm"], duration=duration, fs=case["fs"]).signal
 
 
-def run_case(case: dict, fault: str, duration: float, options: IdentifyOptions) -> dict:
-    """Simulate one recording, fit it, and return the case with the estimate and its errors."""
+def run_case(
+    case: dict, fault: str, duration: float, options: IdentifyOptions, width_only: bool = False
+) -> dict:
+    """Simulate one recording, fit it, and return the case with the estimate and its errors
+    (`width_only`: the width is the only target)."""
     t0 = time.perf_counter()
     x = simulate_case(case, fault, duration, options.profile)
     if case["snr_db"] is not None:
@@ -111,8 +153,11 @@ def run_case(case: dict, fault: str, duration: float, options: IdentifyOptions) 
         "seconds": fit.seconds,
         "history": [float(v) for v in fit.history],
     }
+    width_ok = abs(out["width_err_pct"]) <= TARGET_WIDTH_PCT
     out["within_targets"] = bool(
-        abs(out["width_err_pct"]) <= TARGET_WIDTH_PCT
+        width_ok
+        if width_only
+        else width_ok
         and abs(out["depth_err_pct"]) <= TARGET_DEPTH_PCT
         and out["seconds"] <= TARGET_SECONDS
     )
@@ -174,6 +219,8 @@ def _row(r: dict) -> list[str]:
 
 
 def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> str:
+    if settings.get("sizes") == "large":
+        return markdown_large(results, summary, settings, info)
     lines = [
         f"# Synthetic recovery ({settings['fault']} race)",
         "",
@@ -209,10 +256,50 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
     return "\n".join(lines)
 
 
+def markdown_large(results: list[dict], summary: dict, settings: dict, info: dict) -> str:
+    """The `--sizes large` table: a race column, the width as the target."""
+    rows = [(lambda cells: [cells[0], r["fault"], *cells[1:]])(_row(r)) for r in results]
+    s = summary
+    within = sum(abs(r.get("width_err_pct", math.inf)) <= TARGET_WIDTH_PCT for r in results)
+    return "\n".join(
+        [
+            "# Synthetic recovery of millimetre spalls (outer and inner race)",
+            "",
+            _study.machine_line(info),
+            f"Settings: {settings['cases']} cases drawn with seed {settings['seed']} (width "
+            f"{LARGE_WIDTH_MM[0]:g}-{LARGE_WIDTH_MM[1]:g} mm, d_r {LARGE_DEPTH_UM[0]:g}-"
+            f"{LARGE_DEPTH_UM[1]:g} um; speed, race and noise in turn), recordings of "
+            f"{settings['duration']:g} s at {LARGE_FS_HZ / 1e3:g} kHz, profile "
+            f"{settings['profile']} simulated and fitted, the default search box and starts, "
+            f"at most {settings['max_iterations']} iterations. Target: width within "
+            f"{TARGET_WIDTH_PCT:g} %; d_r is reported only (past the few micrometres where the "
+            "ball leaves the race, the recording does not depend on it). `s` is the wall time "
+            "of `identify`"
+            + (", compilation included." if settings["cold"] else ", compiled code reused."),
+            "",
+            *_study.table(["#", "race", *COLUMNS[1:]], rows),
+            "",
+            f"Width within {TARGET_WIDTH_PCT:g} %: {within} of {s['cases']} ({s['failed']} "
+            f"failed); |width error| median {s['width_abs_err_pct_median']:.1f} %, max "
+            f"{s['width_abs_err_pct_max']:.1f} %; converged {s['fraction_converged']:.0%}; "
+            f"median fit {s['seconds_median']:.0f} s.",
+            "",
+        ]
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     p = _study.parser(__doc__, "1 short case, 12 kHz, 10 dB, 3 iterations")
     _study.add_draw_options(p)
-    p.add_argument("--profile", choices=("flat", "ball"), default="flat")
+    p.add_argument(
+        "--sizes",
+        choices=("small", "large"),
+        default="small",
+        help="small: 0.1-0.6 mm (the default); large: 1-4 mm spalls, both races, 600-1800 rpm",
+    )
+    p.add_argument(
+        "--profile", choices=("flat", "ball"), default=None, help="default flat (large: ball)"
+    )
     p.add_argument("--max-iterations", type=int, default=None, help="default 25 (quick: 3)")
     p.add_argument("--starts", type=int, default=None, help="initial guesses (default 5; quick 1)")
     p.add_argument(
@@ -230,34 +317,36 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
 
-    quick = args.quick
+    quick, large = args.quick, args.sizes == "large"
     n = args.cases if args.cases is not None else (1 if quick else 16)
-    default_duration = 1.0 if quick else _study.DEFAULT_DURATION
+    default_duration = 1.0 if quick else (LARGE_DURATION if large else _study.DEFAULT_DURATION)
     duration = args.duration if args.duration is not None else default_duration
+    profile = args.profile or (LARGE_PROFILE if large else "flat")
     options = IdentifyOptions(
         n_starts=args.starts if args.starts is not None else (1 if quick else 5),
         max_iterations=args.max_iterations or (3 if quick else 25),
-        profile=args.profile,
+        profile=profile,
         **({} if args.sim_duration is None else {"sim_duration": args.sim_duration}),
     )
     if n < 1 or duration <= 0:
         p.error("--cases must be >= 1 and --duration > 0")
     rates = (12_000.0,) if quick else RATES_HZ
     snrs = (10.0,) if quick else SNRS_DB
-    cases = draw_cases(n, args.seed, rates, snrs)
+    cases = draw_large_cases(n, args.seed) if large else draw_cases(n, args.seed, rates, snrs)
 
     info = _study.machine()
     _study.log(_study.machine_line(info))
     results = []
     for case in cases:
+        fault = case.get("fault", args.fault)
         _study.log(
-            f"case {case['case']}/{n}: {args.fault} race, width {case['width'] * 1e3:.3f} mm, "
+            f"case {case['case']}/{n}: {fault} race, width {case['width'] * 1e3:.3f} mm, "
             f"d_r {case['depth'] * 1e6:.2f} um, {case['rpm']:.1f} rpm, {case['fs'] / 1e3:g} kHz, "
             f"SNR {_snr(case['snr_db'])} dB"
         )
         if not args.warm:
             jax.clear_caches()
-        r = run_case(case, args.fault, duration, options)
+        r = run_case(case, fault, duration, options, width_only=large)
         results.append(r)
         if "error" not in r:
             _study.log(
@@ -268,11 +357,12 @@ def main(argv: list[str] | None = None) -> int:
 
     summary = summarise(results)
     settings = {
-        "fault": args.fault,
+        "fault": "outer and inner" if large else args.fault,
         "cases": n,
         "seed": args.seed,
         "duration": duration,
-        "profile": args.profile,
+        "profile": profile,
+        "sizes": args.sizes,
         "n_starts": options.n_starts,
         "max_iterations": options.max_iterations,
         "start": list(options.start),
@@ -281,8 +371,13 @@ def main(argv: list[str] | None = None) -> int:
         "quick": quick,
     }
     payload = {"machine": info, "settings": settings, "summary": summary, "cases": results}
-    name = "synthetic_recovery" + ("" if args.fault == "outer" else "_inner")
-    name = _study.output_name(name, args)
+    if large:
+        suffix = "" if duration == LARGE_DURATION else f"_{duration:g}s"
+        suffix += "" if args.seed == _study.DEFAULT_SEED else f"_seed{args.seed}"
+        name = "synthetic_recovery_large" + suffix
+    else:
+        name = "synthetic_recovery" + ("" if args.fault == "outer" else "_inner")
+        name = _study.output_name(name, args)
     _study.write(args, name, markdown(results, summary, settings, info), payload)
     return 0
 

@@ -561,3 +561,49 @@ def test_linearised_estimate_stays_at_the_truth_and_pulls_the_width_back(recordi
     )
     assert float(off.width) == pytest.approx(TRUE_WIDTH, rel=1e-2)
     assert abs(float(off.depth) / TRUE_DEPTH - 1.0) < 0.18
+
+
+def test_default_search_box_reaches_the_ball_spacing_and_the_balls_reach():
+    for fault, defect in (("outer", bj.OuterRaceDefect), ("inner", bj.InnerRaceDefect)):
+        b = Bounds.for_bearing("6205", fault)
+        spacing = G.ball_spacing * float(defect(1e-3, 0.0).race_radius(G))
+        assert 0.9 * spacing < b.width[1] < spacing
+        assert b.depth[1] == pytest.approx(float(bj.max_drop(b.width[1], G.ball_diameter)))
+        assert b.width[0] == Bounds().width[0] and b.rpm_tolerance == 0.0
+    assert Bounds.for_bearing("6205", "outer", rpm_tolerance=0.01).n_params == 3
+    # An explicit box is the box: the defaults' class values are unchanged.
+    assert Bounds().width == (0.05e-3, 1.2e-3)
+
+
+def test_starts_scan_widths_around_a_spalls_entry_exit_interval(recording):
+    from bearing_jax.identify.fit import _interval_scan
+
+    b = Bounds.for_bearing("6205", "outer")
+    spall = bj.simulate(
+        bj.OuterRaceDefect(2e-3, 20e-6, profile="ball"), rpm=RPM, duration=0.4, fs=FS
+    )
+    scan = _interval_scan(np.asarray(spall.signal), FS, RPM, G, b, IdentifyOptions())
+    widths = np.sort([float(to_physical(jnp.asarray(u), b, RPM).width) for u in scan])
+    assert 1 < len(widths) <= IdentifyOptions().interval_scan
+    assert widths[0] < 2e-3 < widths[-1] and np.max(np.diff(widths)) < 0.05 * 2e-3
+    # A small defect's recording, a box below the scan's range, or interval_scan=0: no scan.
+    assert len(_interval_scan(recording, FS, RPM, G, b, IdentifyOptions())) == 0
+    assert (
+        len(_interval_scan(np.asarray(spall.signal), FS, RPM, G, Bounds(), IdentifyOptions())) == 0
+    )
+    none = IdentifyOptions(interval_scan=0)
+    assert len(_interval_scan(np.asarray(spall.signal), FS, RPM, G, b, none)) == 0
+
+
+@pytest.mark.slow
+def test_identify_sizes_a_millimetre_spall_with_the_default_box_and_starts():
+    # A 2.5 mm outer-race spall: beyond the box of a 0.05-1.2 mm search, and its loss is a valley
+    # a few per cent wide in width, which only the starts scanned around its interval reach.
+    width = 2.5e-3
+    sim = bj.simulate(
+        bj.OuterRaceDefect(width, 20e-6, profile="ball"), rpm=RPM, duration=1.0, fs=FS
+    )
+    fit = identify(
+        np.asarray(sim.signal), FS, RPM, fault="outer", options=IdentifyOptions(profile="ball")
+    )
+    assert abs(fit.width / width - 1) < 0.05

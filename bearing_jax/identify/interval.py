@@ -32,8 +32,10 @@ from .. import signal as sig
 from ..geometry import BearingGeometry, bearing
 
 MIN_LAG_SAMPLES = 3
-# The widest defect searched for: a prior, not a fit. 0.8 mm covers the EDM sizes of the
-# CWRU sets (0.007-0.028" = 0.18-0.71 mm); longer lags are where structural beats live.
+# The widest defect searched for by default (the interval prior, the CLI's report): a prior,
+# not a fit. 0.8 mm covers the EDM sizes of the CWRU sets (0.007-0.028" = 0.18-0.71 mm);
+# longer lags are where structural beats live. `identify`'s scan of starts for a spall reads
+# up to its search box's widest width, and takes only an interval wider than this.
 DEFAULT_MAX_WIDTH = 0.8e-3
 # The band whitened: above the shaft and fault-frequency harmonics, below the anti-aliasing
 # roll-off of a recorder. Chosen on the CWRU records here (0.4 fs loses 135 and 234, 0.5 fs
