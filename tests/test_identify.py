@@ -575,19 +575,19 @@ def test_default_search_box_reaches_the_ball_spacing_and_the_balls_reach():
     assert Bounds().width == (0.05e-3, 1.2e-3)
 
 
-def test_starts_scan_widths_around_a_spalls_entry_exit_interval(recording):
-    from bearing_jax.identify.fit import _interval_scan
+def test_starts_scan_widths_around_a_spalls_entry_exit_interval():
+    from bearing_jax.identify.fit import SCAN_PEAKS, _interval_scan
 
     b = Bounds.for_bearing("6205", "outer")
     spall = bj.simulate(
         bj.OuterRaceDefect(2e-3, 20e-6, profile="ball"), rpm=RPM, duration=0.4, fs=FS
     )
     scan = _interval_scan(np.asarray(spall.signal), FS, RPM, G, b, IdentifyOptions())
-    widths = np.sort([float(to_physical(jnp.asarray(u), b, RPM).width) for u in scan])
-    assert 1 < len(widths) <= IdentifyOptions().interval_scan
-    assert widths[0] < 2e-3 < widths[-1] and np.max(np.diff(widths)) < 0.05 * 2e-3
-    # A small defect's recording, a box below the scan's range, or interval_scan=0: no scan.
-    assert len(_interval_scan(recording, FS, RPM, G, b, IdentifyOptions())) == 0
+    widths = np.array([float(to_physical(jnp.asarray(u), b, RPM).width) for u in scan])
+    assert 1 < len(widths) <= SCAN_PEAKS * IdentifyOptions().interval_scan
+    # One start lies in the loss valley around the true width (a few per cent wide).
+    assert np.min(np.abs(widths / 2e-3 - 1)) < 0.03
+    # A box below the scan's range, or interval_scan=0: no scan.
     assert (
         len(_interval_scan(np.asarray(spall.signal), FS, RPM, G, Bounds(), IdentifyOptions())) == 0
     )

@@ -17,11 +17,11 @@ jitted once per recording shape (`problem`).
 
 Multi-start: the loss at several initial guesses is evaluated in vmapped batches of
 simulations and the fit starts from the best. The guesses are the default start, a spread
-across the search box and, where the recording resolves an entry-exit interval wider than
-`SCAN_MIN_WIDTH` (a spall of millimetres), a scan of widths around the width it implies
-(`_interval_scan`): a long defect's loss is a narrow valley in width (the entry and exit
-events' spectra beat at 1 / interval, so a few per cent off the width the lines' pattern is
-another one), which a spread across the box does not find.
+across the search box and, where the recording's entry-exit autocorrelation peaks at lags of
+defects wider than `SCAN_MIN_WIDTH` (a spall of millimetres), scans of widths around the
+highest few peaks (`_interval_scan`): a long defect's loss is a narrow valley in width (the
+entry and exit events' spectra beat at 1 / interval, so a few per cent off the width the
+lines' pattern is another one), which a spread across the box does not find.
 
 Stopping: the relative loss decrease and the step both fall below tolerances (converged),
 or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton
@@ -44,7 +44,7 @@ from ..defects import max_drop
 from ..geometry import BearingGeometry
 from ..model import ModelParameters
 from .features import FeatureSpec
-from .interval import BAND_HI_FRACTION, DEFAULT_MAX_WIDTH, entry_exit_interval
+from .interval import BAND_HI_FRACTION, DEFAULT_MAX_WIDTH, interval_candidates, rolling_speed
 from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
@@ -66,14 +66,17 @@ START_SEED = 0
 # A relative decrease below `rtol` counts as converged only with a step below this many
 # `step_tol` (a slow, long step is still going somewhere).
 SLOW_STEP_FACTOR = 10
-# The interval scan: only for an interval wider than the widest the default read-out searches
-# (below that the spread across the box finds the valley), over this range of multiples of
-# the interval's width (the read-out lands within -40 to +40 % of a long spall's width: the
-# ball profile's gradual entry and exit shorten it), in width steps of the distance the
-# contact point rolls in 1 / (SCAN_STEPS_PER_PERIOD f_hi), f_hi the highest frequency the
-# features read (a valley is about 1 / (2 f_hi) of interval wide, measured).
+# The interval scan: around each of the SCAN_PEAKS highest peaks of the entry-exit
+# autocorrelation at widths above SCAN_MIN_WIDTH (the widest the default read-out searches;
+# below it the spread across the box finds the valley), over SCAN_RANGE times the peak's
+# width (a spall's entry-exit peak reads 0.78-0.94 of its width, the ball profile's gradual
+# entry and exit shortening it; measured on 12 spalls of 1-4 mm at 600-1800 rpm, where it was
+# among the 4 highest in 10), in width steps of the distance the contact point rolls in
+# 1 / (SCAN_STEPS_PER_PERIOD f_hi), f_hi the highest frequency the features read (a valley is
+# about 1 / (2 f_hi) of interval wide, measured).
 SCAN_MIN_WIDTH = DEFAULT_MAX_WIDTH
-SCAN_RANGE = (0.55, 1.8)
+SCAN_PEAKS = 4
+SCAN_RANGE = (0.95, 1.35)
 SCAN_STEPS_PER_PERIOD = 3.0
 _TINY = 1e-300
 
@@ -245,23 +248,36 @@ def _start_losses(evaluator: Evaluator, starts: np.ndarray, options: IdentifyOpt
 
 
 def _interval_scan(signal, fs, rpm, geometry, bounds: Bounds, options: IdentifyOptions):
-    """Starts at widths around the entry-exit interval's width, read up to the box's widest
-    width, where it is wider than `SCAN_MIN_WIDTH` (none otherwise, or with
-    `options.interval_scan` 0): `SCAN_RANGE` of it in steps a fraction of the loss valley's
-    width, at most `options.interval_scan` of them, each at the geometric mean of the box's
-    lowest depth and the depth a ball reaches at that width (the valley shows at any depth
-    the ball is unloaded at, measured)."""
+    """Starts at widths around the entry-exit autocorrelation's `SCAN_PEAKS` highest peaks
+    wider than `SCAN_MIN_WIDTH`, read up to the box's widest width (none where there are none,
+    or with `options.interval_scan` 0): `SCAN_RANGE` of each in steps a fraction of the loss
+    valley's width, at most `options.interval_scan` per peak, each at the geometric mean of
+    the box's lowest depth and the depth a ball reaches at that width (the valley shows at
+    any depth the ball is unloaded at, measured)."""
+    none = np.zeros((0, bounds.n_params))
     if options.interval_scan < 1 or bounds.width[1] <= SCAN_MIN_WIDTH:
-        return np.zeros((0, bounds.n_params))
+        return none
     x = np.asarray(signal, dtype=np.float64)
-    iv = entry_exit_interval(x, fs, rpm, bearing_name=geometry, max_width=bounds.width[1])
-    if not iv.resolved or iv.width_m <= SCAN_MIN_WIDTH:
-        return np.zeros((0, bounds.n_params))
-    lo = max(SCAN_RANGE[0] * iv.width_m, bounds.width[0])
-    hi = min(SCAN_RANGE[1] * iv.width_m, bounds.width[1] * START_LIMITS[1])
-    step = iv.rolling_speed / (SCAN_STEPS_PER_PERIOD * BAND_HI_FRACTION * fs)
-    n = int(np.clip(np.ceil((hi - lo) / step) + 1, 1, options.interval_scan))
-    widths = np.linspace(lo, hi, n)
+    peaks = interval_candidates(
+        x,
+        fs,
+        rpm,
+        bearing_name=geometry,
+        min_width=SCAN_MIN_WIDTH,
+        max_width=bounds.width[1],
+        count=SCAN_PEAKS,
+    )
+    step = rolling_speed(geometry, rpm) / (SCAN_STEPS_PER_PERIOD * BAND_HI_FRACTION * fs)
+    widths = []
+    for peak in peaks:
+        lo = max(SCAN_RANGE[0] * peak, bounds.width[0])
+        hi = min(SCAN_RANGE[1] * peak, bounds.width[1] * START_LIMITS[1])
+        if hi > lo:
+            n = int(np.clip(np.ceil((hi - lo) / step) + 1, 1, options.interval_scan))
+            widths.extend(np.linspace(lo, hi, n))
+    if not widths:
+        return none
+    widths = np.asarray(widths)
     reach = np.minimum(np.asarray(max_drop(widths, geometry.ball_diameter)), bounds.depth[1])
     depths = np.sqrt(bounds.depth[0] * np.maximum(reach, bounds.depth[0]))
     pairs = zip(widths, depths, strict=True)

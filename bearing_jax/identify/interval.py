@@ -100,6 +100,39 @@ def _whitened_envelope_autocorrelation(windows: jax.Array, keep: jax.Array) -> j
     return jnp.mean(ac / ac[..., :1], axis=0)
 
 
+def _whitened_autocorrelation(x: np.ndarray, fs: float, window_s: float) -> np.ndarray:
+    """The whitened squared-envelope autocorrelation of recording `x`, averaged over
+    50 %-overlapping windows of `window_s` seconds (lag 0 first, normalised to 1 there)."""
+    if x.ndim != 1 or not np.all(np.isfinite(x)):
+        raise ValueError("the recording must be one finite channel (1-D)")
+    n = min(int(round(window_s * fs)), x.size)
+    starts = range(0, x.size - n + 1, max(n // 2, 1))
+    windows = jnp.asarray(np.stack([x[s : s + n] for s in starts]))
+    freqs = np.fft.rfftfreq(n, 1.0 / fs)
+    keep = jnp.asarray((freqs >= BAND_LO_HZ) & (freqs <= BAND_HI_FRACTION * fs))
+    return np.asarray(_whitened_envelope_autocorrelation(windows, keep))
+
+
+def _peaks(ac: np.ndarray, max_lag: int) -> list[int]:
+    """The lags of `ac`'s local maxima between `MIN_LAG_SAMPLES` and `max_lag` that stand
+    `MIN_PROMINENCE` above the lowest value before them, highest first."""
+    found = []
+    for i in range(MIN_LAG_SAMPLES, min(max_lag, ac.size - 1)):
+        if ac[i] > ac[i - 1] and ac[i] >= ac[i + 1]:
+            if ac[i] - float(np.min(ac[1 : i + 1])) >= MIN_PROMINENCE:
+                found.append(i)
+    return sorted(found, key=lambda i: -ac[i])
+
+
+def _refined(ac: np.ndarray, best: int) -> tuple[float, float]:
+    """The lag (samples) of the peak at `best`, refined by a parabola through its three
+    samples, and the peak's height."""
+    a, b, c = ac[best - 1], ac[best], ac[best + 1]
+    curvature = a - 2.0 * b + c
+    shift = 0.5 * (a - c) / curvature if curvature < 0 else 0.0
+    return best + float(np.clip(shift, -0.5, 0.5)), float(b)
+
+
 def entry_exit_interval(
     signal,
     fs: float,
@@ -117,36 +150,45 @@ def entry_exit_interval(
     before it, refined by a parabola through the three samples around it.
     """
     x = np.asarray(signal, dtype=np.float64)
-    if x.ndim != 1 or not np.all(np.isfinite(x)):
-        raise ValueError("the recording must be one finite channel (1-D)")
+    ac = _whitened_autocorrelation(x, fs, window_s)
     speed = rolling_speed(bearing(bearing_name), float(rpm))
-    n = min(int(round(window_s * fs)), x.size)
-    starts = range(0, x.size - n + 1, max(n // 2, 1))
-    windows = jnp.asarray(np.stack([x[s : s + n] for s in starts]))
-    freqs = np.fft.rfftfreq(n, 1.0 / fs)
-    keep = jnp.asarray((freqs >= BAND_LO_HZ) & (freqs <= BAND_HI_FRACTION * fs))
-    ac = np.asarray(_whitened_envelope_autocorrelation(windows, keep))
     max_lag = int(math.ceil(max_width / speed * fs)) + 1
     min_width = MIN_LAG_SAMPLES / fs * speed
-    best = None
-    for i in range(MIN_LAG_SAMPLES, min(max_lag, ac.size - 1)):
-        if ac[i] > ac[i - 1] and ac[i] >= ac[i + 1]:
-            dip = float(np.min(ac[1 : i + 1]))
-            if ac[i] - dip >= MIN_PROMINENCE and (best is None or ac[i] > ac[best]):
-                best = i
-    if best is None:
+    peaks = _peaks(ac, max_lag)
+    if not peaks:
         nan = math.nan
         return EntryExitInterval(False, nan, nan, nan, nan, min_width, speed)
-    a, b, c = ac[best - 1], ac[best], ac[best + 1]
-    curvature = a - 2.0 * b + c
-    shift = 0.5 * (a - c) / curvature if curvature < 0 else 0.0
-    interval = (best + float(np.clip(shift, -0.5, 0.5))) / fs
+    lag, peak = _refined(ac, peaks[0])
     return EntryExitInterval(
         resolved=True,
-        interval_s=interval,
-        width_m=speed * interval,
+        interval_s=lag / fs,
+        width_m=speed * lag / fs,
         width_std_m=speed / (math.sqrt(12.0) * fs),
-        peak=float(b),
+        peak=peak,
         min_width_m=min_width,
         rolling_speed=speed,
     )
+
+
+def interval_candidates(
+    signal,
+    fs: float,
+    rpm: float,
+    *,
+    bearing_name: BearingGeometry | str = "6205",
+    min_width: float = DEFAULT_MAX_WIDTH,
+    max_width: float = DEFAULT_MAX_WIDTH,
+    count: int = 3,
+    window_s: float = 0.2,
+) -> np.ndarray:
+    """The widths (m) of the `count` highest peaks of the same autocorrelation as
+    `entry_exit_interval` between the lags of `min_width` and `max_width` defects, highest
+    first (fewer where there are fewer). Over lags of several millimetres the entry-exit peak
+    of a spall need not be the highest (measured: a 2.97 mm spall at 1800 rpm reads 8.2 mm),
+    so a search for a spall's width starts from several."""
+    x = np.asarray(signal, dtype=np.float64)
+    ac = _whitened_autocorrelation(x, fs, window_s)
+    speed = rolling_speed(bearing(bearing_name), float(rpm))
+    max_lag = int(math.ceil(max_width / speed * fs)) + 1
+    lags = [_refined(ac, i)[0] for i in _peaks(ac, max_lag) if i / fs * speed > min_width]
+    return speed * np.asarray(lags[:count], dtype=float) / fs

@@ -44,8 +44,8 @@ class IdentifyOptions(eqx.Module):
             read-out's resolution. Off by default: for a recording of this model the spectral
             features are far more precise; on real records they are confounded by the
             transfer path, and the interval is not.
-        interval_scan: the most extra starts scanned across the widths around a long
-            defect's entry-exit interval (see `fit`); 0: none.
+        interval_scan: the most extra starts scanned across the widths around each of the
+            highest peaks of a long defect's entry-exit autocorrelation (see `fit`); 0: none.
         method: the fit method, `LevenbergMarquardt()` (the default) or `Adam()`, or its
             name "lm" or "adam" (see `methods`).
         rtol: convergence: relative loss decrease per iteration.
@@ -61,7 +61,7 @@ class IdentifyOptions(eqx.Module):
     profile: str = "flat"
     coherent_raw_lines: bool = True
     interval_prior: bool = False
-    interval_scan: int = 64
+    interval_scan: int = 32
     method: AbstractFitMethod = eqx.field(default=LevenbergMarquardt(), converter=fit_method)
     rtol: float = 1e-4
     step_tol: float = 1e-3
