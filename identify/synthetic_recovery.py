@@ -14,7 +14,7 @@ turn, on the outer and the inner race in turn, noise-free and at 20 dB SNR, at 1
 recordings of 2 s, simulated and fitted with the ball profile (a ball cannot follow a flat
 step of tens of micrometres: docs/identification.md). Its target is the width within 5 %; its
 d_r is reported, not a target: once the ball is off the race (a few micrometres into the pit)
-the recording no longer depends on how much deeper the pit goes.
+the recording depends on how much deeper the pit goes weakly or not at all.
 
     .venv/bin/python identify/synthetic_recovery.py --out /tmp/sr              # 16 cases
     .venv/bin/python identify/synthetic_recovery.py --sizes large --cases 8 --out /tmp/sr
@@ -272,10 +272,15 @@ def markdown_large(results: list[dict], summary: dict, settings: dict, info: dic
             f"{settings['duration']:g} s at {LARGE_FS_HZ / 1e3:g} kHz, profile "
             f"{settings['profile']} simulated and fitted, the default search box and starts, "
             f"at most {settings['max_iterations']} iterations. Target: width within "
-            f"{TARGET_WIDTH_PCT:g} %; d_r is reported only (past the few micrometres where the "
-            "ball leaves the race, the recording does not depend on it). `s` is the wall time "
-            "of `identify`"
-            + (", compilation included." if settings["cold"] else ", compiled code reused."),
+            f"{TARGET_WIDTH_PCT:g} %; d_r is reported, not a target (past the few micrometres "
+            "where the ball leaves the race, the recording depends on it weakly or not at all: "
+            "its std is often inf). `s` is the wall time of `identify`"
+            + (
+                ", compilation included."
+                if settings["cold"]
+                else ", with compiled code reused from earlier cases of the same shape (the "
+                "first case of each speed and race compiles)."
+            ),
             "",
             *_study.table(["#", "race", *COLUMNS[1:]], rows),
             "",

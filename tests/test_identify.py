@@ -597,9 +597,9 @@ def test_starts_scan_widths_around_a_spalls_entry_exit_interval():
 
 @pytest.mark.slow
 def test_identify_sizes_a_millimetre_spall_with_the_default_box_and_starts():
-    # A 2.5 mm outer-race spall: beyond the box of a 0.05-1.2 mm search, and its loss is a valley
+    # A 2 mm outer-race spall: beyond the box of a 0.05-1.2 mm search, and its loss is a valley
     # a few per cent wide in width, which only the starts scanned around its interval reach.
-    width = 2.5e-3
+    width = 2e-3
     sim = bj.simulate(
         bj.OuterRaceDefect(width, 20e-6, profile="ball"), rpm=RPM, duration=1.0, fs=FS
     )
