@@ -133,6 +133,14 @@ def _refined(ac: np.ndarray, best: int) -> tuple[float, float]:
     return best + float(np.clip(shift, -0.5, 0.5)), float(b)
 
 
+def _read(signal, fs, rpm, bearing_name="6205", max_width=DEFAULT_MAX_WIDTH, window_s=0.2):
+    """The whitened autocorrelation of a recording, the rolling speed (m/s) and the lags of
+    the autocorrelation's peaks up to a `max_width` defect's, highest first."""
+    ac = _whitened_autocorrelation(np.asarray(signal, dtype=np.float64), fs, window_s)
+    speed = rolling_speed(bearing(bearing_name), float(rpm))
+    return ac, speed, _peaks(ac, int(math.ceil(max_width / speed * fs)) + 1)
+
+
 def entry_exit_interval(
     signal,
     fs: float,
@@ -149,12 +157,8 @@ def entry_exit_interval(
     samples and the lag of a `max_width` defect that stands `MIN_PROMINENCE` above the dip
     before it, refined by a parabola through the three samples around it.
     """
-    x = np.asarray(signal, dtype=np.float64)
-    ac = _whitened_autocorrelation(x, fs, window_s)
-    speed = rolling_speed(bearing(bearing_name), float(rpm))
-    max_lag = int(math.ceil(max_width / speed * fs)) + 1
+    ac, speed, peaks = _read(signal, fs, rpm, bearing_name, max_width, window_s)
     min_width = MIN_LAG_SAMPLES / fs * speed
-    peaks = _peaks(ac, max_lag)
     if not peaks:
         nan = math.nan
         return EntryExitInterval(False, nan, nan, nan, nan, min_width, speed)
@@ -171,24 +175,14 @@ def entry_exit_interval(
 
 
 def interval_candidates(
-    signal,
-    fs: float,
-    rpm: float,
-    *,
-    bearing_name: BearingGeometry | str = "6205",
-    min_width: float = DEFAULT_MAX_WIDTH,
-    max_width: float = DEFAULT_MAX_WIDTH,
-    count: int = 3,
-    window_s: float = 0.2,
+    signal, fs: float, rpm: float, *, min_width: float = DEFAULT_MAX_WIDTH, count: int = 3, **read
 ) -> np.ndarray:
-    """The widths (m) of the `count` highest peaks of the same autocorrelation as
-    `entry_exit_interval` between the lags of `min_width` and `max_width` defects, highest
-    first (fewer where there are fewer). Over lags of several millimetres the entry-exit peak
-    of a spall need not be the highest (measured: a 2.97 mm spall at 1800 rpm reads 8.2 mm),
-    so a search for a spall's width starts from several."""
-    x = np.asarray(signal, dtype=np.float64)
-    ac = _whitened_autocorrelation(x, fs, window_s)
-    speed = rolling_speed(bearing(bearing_name), float(rpm))
-    max_lag = int(math.ceil(max_width / speed * fs)) + 1
-    lags = [_refined(ac, i)[0] for i in _peaks(ac, max_lag) if i / fs * speed > min_width]
+    """The widths (m) of the `count` highest peaks of the autocorrelation that
+    `entry_exit_interval` reads (`read`: its keywords bearing_name, max_width, window_s) at
+    widths above `min_width`, highest first (fewer where there are fewer). Over lags of
+    several millimetres the entry-exit peak of a spall need not be the highest (measured: a
+    2.97 mm spall at 1800 rpm peaks highest at 8.2 mm), so a search for a spall's width
+    starts from several."""
+    ac, speed, peaks = _read(signal, fs, rpm, **read)
+    lags = [_refined(ac, i)[0] for i in peaks if i / fs * speed > min_width]
     return speed * np.asarray(lags[:count], dtype=float) / fs
