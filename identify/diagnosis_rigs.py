@@ -131,7 +131,7 @@ def markdown(results: list[dict], info: dict) -> str:
     ]
     columns = ["case", "bearing", "rpm", "fs kHz", "resonance kHz", "SNR dB", "fault", "called",
                "confidence", "right"]  # fmt: skip
-    lines = ["## Diagnosis across rigs", "", _study.machine_line(info), ""]
+    lines = ["# Diagnosis across rigs", "", _study.machine_line(info), ""]
     lines += _study.table(columns, rows)
     lines += ["", "| fault | recordings | named right |", "|---|---|---|"]
     for fault in FAULTS:
