@@ -126,6 +126,33 @@ def solver_step(rpm: float, fs: float, step_deg: float, oversample: int) -> tupl
     return n_sub, internal / n_sub
 
 
+def _internal_samples(n_out: int, fs: float, settle: float, oversample: int) -> tuple[int, int]:
+    """The first internal sample kept (after `settle` s and the filter's guard) and the
+    internal samples of a run of `n_out` output samples."""
+    guard = HALF_LENGTH * oversample
+    first = max(guard + 1, math.ceil(settle * fs * oversample))
+    return first, first + oversample * (n_out - 1) + guard + 1
+
+
+def solver_steps(
+    rpm: float,
+    duration: float,
+    fs: float,
+    step_deg: float,
+    *,
+    settle: float = DEFAULT_SETTLE,
+    oversample: int = DEFAULT_OVERSAMPLE,
+) -> float:
+    """The RK4 steps `simulate` takes for one configuration at these settings, as it counts
+    them (a float: inf where the count is beyond float64)."""
+    try:
+        n_sub, _ = solver_step(rpm, fs, step_deg, oversample)
+        _, n_internal = _internal_samples(max(1, round(duration * fs)), fs, settle, oversample)
+        return float(n_internal) * n_sub
+    except (ZeroDivisionError, OverflowError):
+        return math.inf
+
+
 def _run_size(step_rpm, fs, duration, step_deg, oversample) -> tuple[int, float, int]:
     """Sub-steps per internal sample, the step (s) and the output samples of a run: ValueError
     for a sample rate above the solver's or too few samples (ZeroDivisionError or
@@ -301,9 +328,7 @@ def _prepare(
             "converged one",
             stacklevel=3,
         )
-    guard = HALF_LENGTH * oversample
-    first = max(guard + 1, math.ceil(settle * fs * oversample))
-    n_internal = first + oversample * (n_out - 1) + guard + 1
+    first, n_internal = _internal_samples(n_out, fs, settle, oversample)
 
     model = BearingModel.build(defect, rpm, geometry, params)
     pending = check_model(model)

@@ -15,17 +15,15 @@ from functools import partial
 
 import numpy as np
 
-from ..antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH
 from ..defects import FAULTS, NoDefect, defect_type
 from ..geometry import DEFAULT_BEARING, BearingGeometry, bearing
 from ..records import SensorNoise, make_defect, save_record, simulate_record
 from ..simulate import (
     DEFAULT_MAX_STEPS,
-    DEFAULT_SETTLE,
     DEFAULT_STEP_DEG,
     MAX_MEASURED_STEP_DEG,
     MIN_OUTPUT_SAMPLES,
-    solver_step,
+    solver_steps,
 )
 from ._common import (
     NPZ_SUFFIXES,
@@ -215,21 +213,6 @@ def check_run_options(
 def _cpu_time(steps: float) -> str:
     seconds = steps * SECONDS_PER_STEP
     return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.0f} min"
-
-
-def solver_steps(rpm: float, duration: float, fs: float, step_deg: float) -> float:
-    """The RK4 steps `simulate` takes for one configuration at these settings (as a float:
-    inf where the count overflows), counted as `simulate` counts them."""
-    internal = 1.0 / (DEFAULT_OVERSAMPLE * fs)
-    sub_steps = internal * 6.0 * rpm / step_deg
-    samples = duration * fs
-    if not (math.isfinite(sub_steps) and math.isfinite(samples) and sub_steps < 1e18):
-        return math.inf
-    n_sub, _ = solver_step(rpm, fs, step_deg, DEFAULT_OVERSAMPLE)
-    guard = HALF_LENGTH * DEFAULT_OVERSAMPLE
-    first = max(guard + 1, math.ceil(DEFAULT_SETTLE * fs * DEFAULT_OVERSAMPLE))
-    n_internal = first + DEFAULT_OVERSAMPLE * (max(1, round(samples)) - 1) + guard + 1
-    return float(n_internal) * n_sub
 
 
 @contextlib.contextmanager
