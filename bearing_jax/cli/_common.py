@@ -436,7 +436,7 @@ def recording_bearing(args: argparse.Namespace, recording, *, quiet: bool):
             )
         except ValueError as exc:
             raise UsageError(f"{args.file}: the bearing it stores cannot exist: {exc}") from None
-        note(f"note: bearing from the file: {_dimensions(geometry)}", quiet=quiet)
+        note(f"note: bearing from the file: {describe_geometry(geometry)}", quiet=quiet)
         return geometry
     catalog = recording.info.get("bearing")
     if catalog is not None:
@@ -446,14 +446,15 @@ def recording_bearing(args: argparse.Namespace, recording, *, quiet: bool):
         return geometry
     geometry = bearing(DEFAULT_BEARING)
     note(
-        f"note: no bearing given: assuming the {geometry.name} ({_dimensions(geometry)}); pass"
-        " --bearing NAME|FILE.toml or --balls, --ball-diameter-mm and --pitch-diameter-mm",
+        f"note: no bearing given: assuming the {geometry.name}"
+        f" ({describe_geometry(geometry)}); pass --bearing NAME|FILE.toml or --balls,"
+        " --ball-diameter-mm and --pitch-diameter-mm",
         quiet=quiet,
     )
     return geometry
 
 
-def _dimensions(geometry) -> str:
+def describe_geometry(geometry) -> str:
     sheet = geometry.as_dict()
     return (
         f"{sheet['balls']} balls of {sheet['ball_diameter_mm']:.4g} mm on a"

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 
 from ..geometry import DEFAULT_BEARING, fault_frequencies
-from ._common import add_subcommand, check_rpm, print_json
+from ._common import add_subcommand, check_rpm, describe_geometry, print_json
 from ._geometry import add_geometry_arguments, geometry_from_args
 
 _NAMES = {
@@ -39,12 +39,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print_json(freqs | {"geometry": geometry.as_dict()})
         return 0
-    sheet = geometry.as_dict()
-    print(
-        f"{geometry.name} bearing ({sheet['balls']} balls of {sheet['ball_diameter_mm']:.4g} mm"
-        f" on a {sheet['pitch_diameter_mm']:.4g} mm pitch, {sheet['contact_angle_deg']:.4g} deg)"
-        f" at {args.rpm:g} rpm"
-    )
+    print(f"{geometry.name} bearing ({describe_geometry(geometry)}) at {args.rpm:g} rpm")
     for key, value in freqs.items():
         print(
             f"  {key.upper():<5} {value:10.3f} Hz  {value / freqs['fr']:8.4f} x fr   {_NAMES[key]}"
