@@ -12,11 +12,12 @@ import tomllib
 from pathlib import Path
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
+
+from ._precision import traced
 
 _INCH = 25.4e-3
 _MM = 1e-3
@@ -107,9 +108,11 @@ MIN_BALLS = 3
 
 def _concrete(x) -> float | None:
     """`x` as a float, or None where it is traced (nothing to check while tracing)."""
+    if traced(x):
+        return None
     try:
         return float(np.asarray(x))
-    except (TypeError, jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+    except TypeError:  # not a number (None, say): the fields' own types are not checked here
         return None
 
 
