@@ -382,7 +382,7 @@ def open_recording(args: argparse.Namespace, *, quiet: bool):
         ("--rpm", "--shaft-hz-variable"),
         ("--rpm-variable", "--shaft-hz-variable"),
     ):
-        if _option(args, one) is not None and _option(args, other) is not None:
+        if option_value(args, one) is not None and option_value(args, other) is not None:
             raise UsageError(f"{one} and {other} both give the same quantity: pass one")
     recording = load_fault_channel(
         args.file,
@@ -406,7 +406,8 @@ def open_recording(args: argparse.Namespace, *, quiet: bool):
     return recording, rpm, recording_bearing(args, recording, quiet=quiet)
 
 
-def _option(args: argparse.Namespace, option: str):
+def option_value(args: argparse.Namespace, option: str):
+    """The value argparse stored for `option` ("--fs-variable": `args.fs_variable`)."""
     return getattr(args, option.removeprefix("--").replace("-", "_"))
 
 

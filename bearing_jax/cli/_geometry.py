@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._common import UsageError
+from ._common import UsageError, option_value
 
 _DIMENSIONS = {
     # option: (geometry_from_dimensions keyword, type, help)
@@ -34,10 +34,6 @@ _REQUIRED = ("--balls", "--ball-diameter-mm", "--pitch-diameter-mm")
 CUSTOM_NAME = "custom"
 
 
-def _dest(option: str) -> str:
-    return option.lstrip("-").replace("-", "_")
-
-
 def add_geometry_arguments(p: argparse.ArgumentParser, *, default_help: str) -> None:
     """`--bearing NAME|FILE.toml` and the dimension options; `default_help` says what a
     command uses when none is given."""
@@ -53,7 +49,7 @@ def add_geometry_arguments(p: argparse.ArgumentParser, *, default_help: str) -> 
     )
     for option, (_, kind, text) in _DIMENSIONS.items():
         metavar = "N" if kind is int else "X"
-        group.add_argument(option, type=kind, metavar=metavar, dest=_dest(option), help=text)
+        group.add_argument(option, type=kind, metavar=metavar, help=text)
 
 
 def geometry_from_args(args: argparse.Namespace, default=None):
@@ -61,7 +57,7 @@ def geometry_from_args(args: argparse.Namespace, default=None):
     or None to return None); UsageError naming the option for anything wrong."""
     from ..geometry import bearing, geometry_from_dimensions
 
-    given = {o: getattr(args, _dest(o)) for o in _DIMENSIONS if getattr(args, _dest(o)) is not None}
+    given = {o: option_value(args, o) for o in _DIMENSIONS if option_value(args, o) is not None}
     if given:
         if args.bearing is not None:
             raise UsageError(
