@@ -589,12 +589,12 @@ def test_starts_scan_widths_around_a_spalls_entry_exit_interval():
     assert 1 < len(widths) <= SCAN_PEAKS * IdentifyOptions().interval_scan
     # One start lies in the loss valley around the true width (a few per cent wide).
     assert np.min(np.abs(widths / 2e-3 - 1)) < 0.03
-    # A box below the scan's range, or interval_scan=0: no scan.
+    # A box below the scan's range, interval_scan=0 or a single start: no scan.
     assert (
         len(_interval_scan(np.asarray(spall.signal), FS, RPM, G, Bounds(), IdentifyOptions())) == 0
     )
-    none = IdentifyOptions(interval_scan=0)
-    assert len(_interval_scan(np.asarray(spall.signal), FS, RPM, G, b, none)) == 0
+    for none in (IdentifyOptions(interval_scan=0), IdentifyOptions(n_starts=1)):
+        assert len(_interval_scan(np.asarray(spall.signal), FS, RPM, G, b, none)) == 0
 
 
 @pytest.mark.slow

@@ -250,12 +250,12 @@ def _start_losses(evaluator: Evaluator, starts: np.ndarray, options: IdentifyOpt
 def _interval_scan(signal, fs, rpm, geometry, bounds: Bounds, options: IdentifyOptions):
     """Starts at widths around the entry-exit autocorrelation's `SCAN_PEAKS` highest peaks
     wider than `SCAN_MIN_WIDTH`, read up to the box's widest width (none where there are none,
-    or with `options.interval_scan` 0): `SCAN_RANGE` of each in steps a fraction of the loss
-    valley's width, at most `options.interval_scan` per peak, each at the geometric mean of
-    the box's lowest depth and the depth a ball reaches at that width (the valley shows at
-    any depth the ball is unloaded at, measured)."""
+    with `options.interval_scan` 0, or with one start asked for): `SCAN_RANGE` of each in
+    steps a fraction of the loss valley's width, at most `options.interval_scan` per peak,
+    each at the geometric mean of the box's lowest depth and the depth a ball reaches at that
+    width (the valley shows at any depth the ball is unloaded at, measured)."""
     none = np.zeros((0, bounds.n_params))
-    if options.interval_scan < 1 or bounds.width[1] <= SCAN_MIN_WIDTH:
+    if options.interval_scan < 1 or options.n_starts < 2 or bounds.width[1] <= SCAN_MIN_WIDTH:
         return none
     x = np.asarray(signal, dtype=np.float64)
     peaks = interval_candidates(

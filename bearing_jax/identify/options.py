@@ -20,6 +20,7 @@ class IdentifyOptions(eqx.Module):
     Attributes:
         start: (width m, depth m) of the default start.
         n_starts: initial guesses evaluated (vmapped); the default start is one of them.
+            With 1 the fit starts from `start` alone: no spread and no interval scan.
         max_iterations: iteration budget.
         sim_duration: simulated seconds per loss evaluation (after `settle`), which is also
             the window the recording's features are averaged over; None: 0.2 s for an outer-
@@ -45,7 +46,8 @@ class IdentifyOptions(eqx.Module):
             features are far more precise; on real records they are confounded by the
             transfer path, and the interval is not.
         interval_scan: the most extra starts scanned across the widths around each of the
-            highest peaks of a long defect's entry-exit autocorrelation (see `fit`); 0: none.
+            highest peaks of a long defect's entry-exit autocorrelation (see `fit`); 0: none
+            (nor with `n_starts` 1).
         method: the fit method, `LevenbergMarquardt()` (the default) or `Adam()`, or its
             name "lm" or "adam" (see `methods`).
         rtol: convergence: relative loss decrease per iteration.
