@@ -277,7 +277,7 @@ def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypat
     )
     jax.clear_caches()
     other = bj.simulate(bj.OuterRaceDefect(0.3e-3, 3e-6), rpm=1740.0, duration=1.0, fs=FS)
-    quick = IdentifyOptions(n_starts=3, max_iterations=2)
+    quick = IdentifyOptions(n_starts=3, max_iterations=2, interval_scan=0)
     first = identify(recording, FS, RPM, fault="outer", options=quick)
     n_first = len(traces)
     assert n_first >= 1

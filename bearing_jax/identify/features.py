@@ -224,15 +224,19 @@ def _psd(x: Array, fs: float) -> tuple[np.ndarray, Array]:
 def band_powers(x: Array, fs: float, edges: np.ndarray) -> tuple[Array, Array]:
     """Mean PSD (u^2/Hz) of x in each band [edges[i], edges[i+1]), and its standard error."""
     freqs, psd = _psd(x, fs)
-    out, rel = [], []
-    for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-        idx = np.flatnonzero((freqs >= lo) & (freqs < hi))
-        if idx.size == 0:
-            raise ValueError(f"signal too short for a band {lo:.0f}-{hi:.0f} Hz")
-        out.append(jnp.mean(psd[idx]))
-        # Hann-windowed bins overlap: about M / 1.5 independent chi-square(2) values.
-        rel.append(1.0 / np.sqrt(max(idx.size / 1.5, 1.0)))
-    bands = jnp.stack(out)
+    # Each bin's band (bins outside every band go to one extra segment, dropped): one
+    # segment sum, which XLA compiles in a fraction of the time a reduction per band takes.
+    n_bands = len(edges) - 1
+    band = np.searchsorted(edges, freqs, side="right") - 1
+    band = np.where((band >= 0) & (band < n_bands), band, n_bands)
+    counts = np.bincount(band, minlength=n_bands + 1)[:n_bands]
+    if np.any(counts == 0):
+        lo, hi = edges[int(np.argmin(counts))], edges[int(np.argmin(counts)) + 1]
+        raise ValueError(f"signal too short for a band {lo:.0f}-{hi:.0f} Hz")
+    sums = jax.ops.segment_sum(psd, jnp.asarray(band), num_segments=n_bands + 1)
+    bands = sums[:n_bands] / jnp.asarray(counts, psd.dtype)
+    # Hann-windowed bins overlap: about M / 1.5 independent chi-square(2) values.
+    rel = 1.0 / np.sqrt(np.maximum(counts / 1.5, 1.0))
     return bands, bands * jnp.asarray(rel, bands.dtype)
 
 
