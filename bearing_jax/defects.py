@@ -14,12 +14,11 @@ import math
 from typing import ClassVar
 
 import equinox as eqx
-import jax
 import jax.numpy as jnp
-import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
+from ._checks import NON_NEGATIVE, POSITIVE, check
 from ._kernels import floor_remainder, logistic, smooth_max0
 from .geometry import BearingGeometry, fault_frequencies
 
@@ -27,20 +26,6 @@ from .geometry import BearingGeometry, fault_frequencies
 # short against the smallest CWRU pit (0.178 mm).
 DEFAULT_EDGE = 5e-6
 _OUTER_RACE_SIX_OCLOCK = 1.5 * math.pi  # y is up, so 270 deg is the bottom of the bearing.
-
-
-def _is_concrete(x) -> bool:
-    return not isinstance(x, jax.core.Tracer)
-
-
-def _check_nonneg(name: str, value, *, strict: bool) -> None:
-    if not _is_concrete(value):
-        return
-    arr = np.asarray(value)
-    bad = ~np.isfinite(arr) | ((arr <= 0) if strict else (arr < 0))
-    if bool(np.any(bad)):
-        rel = "positive" if strict else "non-negative"
-        raise ValueError(f"defect {name} must be finite and {rel}, got {value!r}")
 
 
 def wrap_angle(angle: ArrayLike) -> Array:
@@ -200,9 +185,9 @@ class _RaceDefect(AbstractDefect):
     profile: str = eqx.field(static=True)
 
     def __check_init__(self):
-        _check_nonneg("width", self.width, strict=True)
-        _check_nonneg("depth", self.depth, strict=False)
-        _check_nonneg("edge", self.edge, strict=True)
+        check("defect width", self.width, POSITIVE, None, unit="m")
+        check("defect depth", self.depth, NON_NEGATIVE, None, unit="m")
+        check("defect edge", self.edge, POSITIVE, None, unit="m")
         if self.profile not in PROFILES:
             raise ValueError(f"profile must be one of {PROFILES}, got {self.profile!r}")
 
@@ -363,8 +348,8 @@ class BallDefect(AbstractDefect):
         return fault_frequencies(geometry, rpm).ftf
 
     def __check_init__(self):
-        _check_nonneg("width", self.width, strict=True)
-        _check_nonneg("depth", self.depth, strict=False)
+        check("defect width", self.width, POSITIVE, None, unit="m")
+        check("defect depth", self.depth, NON_NEGATIVE, None, unit="m")
         if self.ball < 0:
             raise ValueError(f"ball index must be non-negative, got {self.ball}")
 
