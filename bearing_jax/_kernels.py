@@ -37,6 +37,15 @@ SINGLE_KERNEL_AVAILABLE = set_xla_metadata is not None
 """Whether this jax can tag a call for XLA:CPU's single-kernel compilation."""
 
 
+# XLA:CPU vectorises for 256-bit registers by default; on AVX-512 machines 512 bits (8 float64
+# lanes, one per configuration of the batch-minor loop) measured ~1.2x faster per step. A
+# preference only: where the CPU has no 512-bit vectors it changes nothing, and elementwise
+# results are the same bits. Applied to a batch's own jit alone (`sweep`'s, and `simulate`'s
+# batches split over devices): process-wide, it could only be set through XLA_FLAGS.
+CPU_VECTOR_WIDTH = 512
+"""XLA:CPU's preferred vector width (bits) for batched programs."""
+
+
 def floor_remainder(x: ArrayLike, period: ArrayLike, inverse: ArrayLike | None = None) -> Array:
     """x modulo `period`, in [0, period), as x - period floor(x / period), or with
     `x * inverse` for the quotient where the caller has 1 / period at hand.

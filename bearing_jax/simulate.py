@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import warnings
@@ -17,11 +18,13 @@ from jax import Array
 from jax.typing import ArrayLike
 
 from ._checks import NON_NEGATIVE, POSITIVE, Pending, Rule, at_most, check, raise_if
+from ._kernels import CPU_VECTOR_WIDTH
 from ._precision import float64_by_default, traced
 from ._progress import reporting
 from .antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH, decimate
 from .contact import hertz_constant
 from .defects import AbstractDefect, NoDefect
+from .devices import shard_over_devices
 from .geometry import BearingGeometry, bearing
 from .model import BearingModel, ModelParameters
 from .solver import AbstractSolver, as_solver
@@ -250,8 +253,13 @@ def simulate(
         dtype,
     )
     _check_size(model, grid, max_steps)
+    devices = _batch_devices(model, dt)
     with reporting(progress, grid.n_internal) as meter:
-        sim = _simulate(model, dt, grid, solver, meter)
+        if devices is None:
+            sim = _simulate(model, dt, grid, solver, meter)
+        else:
+            dynamic, static = eqx.partition((model, dt, meter), eqx.is_array)
+            sim = _split_program(static, grid, solver, devices)(dynamic)
     if not traced((model, dt)):
         # Called eagerly: the inputs were checked as they came; a non-finite run raises here.
         if throw and not bool(np.all(np.asarray(sim.finite))):
@@ -365,6 +373,34 @@ def _check_size(model: BearingModel, grid: _Grid, max_steps: int | None) -> None
         )
 
 
+def _batch_devices(model: BearingModel, dt) -> tuple | None:
+    """The devices an eager batch is split over (`jax.devices()`, every core where the host has
+    one device per core: see `bearing_jax.devices`), or None to run it on one device: one
+    configuration, one device, or a call under the caller's jit, grad or vmap (whose program
+    is the caller's to place)."""
+    batch = _batch_size(model)
+    if batch is None or batch < 2 or traced((model, dt)):
+        return None
+    devices = tuple(jax.devices())
+    return devices if len(devices) > 1 else None
+
+
+@functools.lru_cache(maxsize=16)
+def _split_program(static, grid: _Grid, solver: AbstractSolver, devices: tuple):
+    """`_simulate` of a batch split over `devices`, compiled for XLA:CPU's widest vectors
+    (`CPU_VECTOR_WIDTH`, as `sweep` runs) where they are all CPUs; cached on the static parts.
+    The function takes the array leaves of (model, dt, progress meter)."""
+    options = None
+    if all(d.platform == "cpu" for d in devices):
+        options = {"xla_cpu_prefer_vector_width": CPU_VECTOR_WIDTH}
+
+    def run(dynamic):
+        model, dt, meter = eqx.combine(dynamic, static)
+        return _simulate(model, dt, grid, solver, meter, devices)
+
+    return jax.jit(run, compiler_options=options)
+
+
 def _physical_memory() -> int | None:
     """This machine's physical memory (bytes), where the OS says."""
     try:
@@ -424,8 +460,14 @@ def check_model(model: BearingModel) -> Pending:
     return pending
 
 
+def _batch_axis(x) -> int | None:
+    return 0 if jnp.ndim(x) == 1 else None
+
+
 @eqx.filter_jit
-def _simulate(model, dt, grid: _Grid, solver: AbstractSolver, progress) -> Simulation:
+def _simulate(
+    model, dt, grid: _Grid, solver: AbstractSolver, progress, devices: tuple | None = None
+) -> Simulation:
     internal_dt = dt * grid.n_sub
     # t = 0 is the first output sample; the run starts `first` internal samples earlier, with
     # the angles set back to match, so outputs line up whatever fs and settle are.
@@ -446,14 +488,28 @@ def _simulate(model, dt, grid: _Grid, solver: AbstractSolver, progress) -> Simul
         ys = solver.integrate(model, y0, dt, grid.n_internal, grid.n_sub, t0=t0, progress=progress)
         sim = outputs(y0, ys)
         return _finish(sim, grid, model.shaft_rate, dt)
+
     # One initial state per configuration, by vmap over the batched leaves (the defect's and
     # the speed's; a parameter array such as Slip's phases is shared even if it happens to
     # have B entries): the same code and bits as one configuration's.
-    axes = jax.tree.map(lambda x: 0 if jnp.ndim(x) == 1 else None, (model.defect, model.shaft_rate))
-    y0 = jax.vmap(start, in_axes=axes)(model.defect, model.shaft_rate)  # (B, state)
-    ys = solver.integrate(model, y0.T, dt, grid.n_internal, grid.n_sub, t0=t0, progress=progress)
-    # Post-processing per configuration, as under vmap (FFT convolutions along time).
-    sim = jax.vmap(outputs, in_axes=(0, 2))(y0, ys)
+    def run(rows, shared):
+        model, progress = shared
+        model = eqx.tree_at(lambda m: (m.defect, m.shaft_rate), model, rows)
+        axes = jax.tree.map(_batch_axis, rows)
+        y0 = jax.vmap(start, in_axes=axes)(*rows)  # (B, state)
+        ys = solver.integrate(
+            model, y0.T, dt, grid.n_internal, grid.n_sub, t0=t0, progress=progress
+        )
+        # Post-processing per configuration, as under vmap (FFT convolutions along time).
+        return jax.vmap(outputs, in_axes=(0, 2))(y0, ys)
+
+    rows = (model.defect, model.shaft_rate)
+    if devices is None:
+        sim = run(rows, (model, progress))
+    else:
+        # Each device runs its share of the configurations: every leaf one value per row.
+        rows = jax.tree.map(lambda x: jnp.broadcast_to(x, (batch,)), rows)
+        sim = shard_over_devices(run, rows, (model, progress), devices=devices)
     shaft_rate = jnp.broadcast_to(model.shaft_rate, (batch,))
     return _finish(sim, grid, shaft_rate, jnp.broadcast_to(dt, (batch,)))
 

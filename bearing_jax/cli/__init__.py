@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import jax
 
+from ..devices import use_every_core
 from . import demo, diagnose, frequencies, identify, simulate, sweep
 from ._common import EXIT_USAGE, PROG, option_names, run_guarded
 
@@ -76,7 +77,16 @@ def _values_joined(argv: list[str], parser: argparse.ArgumentParser) -> list[str
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line on `argv` (default `sys.argv[1:]`) and return the exit code."""
+    """Run the command line on `argv` (default `sys.argv[1:]`) and return the exit code.
+
+    Without `argv` this is the process's command (the `bearing-jax` script, `python -m
+    bearing_jax.cli`): before JAX starts, it gives JAX one CPU device per core
+    (`bearing_jax.devices.use_every_core`, unless `XLA_FLAGS` names a device count), so that
+    sweeps and batches run on every core. Called with `argv` from Python, it leaves the
+    process's settings alone.
+    """
+    if argv is None:
+        use_every_core()
     parser = build_parser()
     argv = _values_joined(list(sys.argv[1:] if argv is None else argv), parser)
     try:

@@ -20,13 +20,6 @@ from ._features import fault_hz, features
 AXIS = "configs"
 """The mesh axis the configurations are sharded over."""
 
-# XLA:CPU vectorises for 256-bit registers by default; on AVX-512 machines 512 bits (8 float64
-# lanes, one per configuration of the batch-minor loop) measured ~1.2x faster per step. A
-# preference only: where the CPU has no 512-bit vectors it changes nothing, and elementwise
-# results are the same bits. Applied to the sweep's own jit alone (the flag can otherwise only
-# be set process-wide, through XLA_FLAGS).
-CPU_VECTOR_WIDTH = 512
-
 
 @functools.lru_cache(maxsize=16)
 def chunk_function(

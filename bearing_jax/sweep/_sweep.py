@@ -18,6 +18,7 @@ from jax.sharding import NamedSharding
 from jax.sharding import PartitionSpec as P
 from jax.typing import ArrayLike
 
+from .._kernels import CPU_VECTOR_WIDTH
 from .._precision import float64_by_default
 from ..defects import AbstractDefect
 from ..geometry import BearingGeometry
@@ -30,7 +31,6 @@ from ._features import check_record
 from ._grid import check_fits, configurations, fault_class, positive
 from ._kernel import (
     AXIS,
-    CPU_VECTOR_WIDTH,
     broadcast_from_leader,
     chunk_function,
     global_array,
