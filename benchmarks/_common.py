@@ -12,7 +12,14 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import jax
+from bearing_jax.devices import use_every_core
+
+# A script is its process's entry point: one CPU device per core, as the command line runs
+# (unless XLA_FLAGS names a count), set before JAX starts. Batched `simulate` and `sweep` split
+# over them; a run under the script's own jit stays on one device.
+use_every_core()
+
+import jax  # noqa: E402
 
 # The benchmarks time float64 by default under their own jit, so they run with x64 on (the
 # library itself changes no global setting).
@@ -63,6 +70,7 @@ def machine() -> dict:
         "jax": jax.__version__,
         "bearing_jax": bj.__version__,
         "device": f"{device.platform}:{device.device_kind}",
+        "device_count": jax.device_count(),
         "x64": bool(jax.config.jax_enable_x64),
         "single_kernel": SINGLE_KERNEL_AVAILABLE,
     }
@@ -71,8 +79,8 @@ def machine() -> dict:
 def print_machine(info: dict) -> None:
     print(f"machine: {info['cpu']}, {info['cores']} cores, load {info['load_average']}")
     print(
-        f"device: {info['device']} (jax {info['jax']}, python {info['python']}, "
-        f"x64={info['x64']}, single_kernel={info['single_kernel']})"
+        f"device: {info['device']} x {info['device_count']} (jax {info['jax']}, "
+        f"python {info['python']}, x64={info['x64']}, single_kernel={info['single_kernel']})"
     )
 
 

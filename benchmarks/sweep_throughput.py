@@ -2,7 +2,8 @@
 
 float64, 1750 rpm, 0.01 deg step, outer-race defects on a width x depth grid (64 by
 default). Measured in the same run, interleaved: `simulate` of a batch (the batch-minor loop that
-`sweep` uses, with and without 512-bit vectors), `simulate` vmapped (single-kernel CPU loop
+`sweep` uses: called directly, split over every host device, float64 and float32; under one
+jit on one device, with and without 512-bit vectors), `simulate` vmapped (single-kernel CPU loop
 on and off, and float32), one trajectory of `simulate`, and the numba RK4 loop (softplus and
 hard max; one configuration per run, so its rate per configuration is its plain rate).
 Run: `python benchmarks/sweep_throughput.py [--quick] [--configs N] [--json PATH]`.
@@ -76,7 +77,21 @@ def main(argv=None) -> dict:
         err = np.max(np.abs(np.asarray(f(w64, d64)) - np.asarray(f64(w64, d64))))
         assert err < 1e-10 * np.max(np.abs(check)), f"batch-minor and vmap differ: {err:.3g}"
 
+    def every_core(dtype):
+        # Called directly, a batched simulate splits its configurations over every device
+        # (one per core: _common sets the host device count), with 512-bit vectors on CPU.
+        def run():
+            defect = bj.OuterRaceDefect(w64.astype(dtype), d64.astype(dtype))
+            return C.block(bj.simulate(defect, dtype=dtype, checks=False, **kw).signal)
+
+        return run
+
+    n_dev = jax.device_count()
+    err = np.max(np.abs(np.asarray(every_core(jnp.float64)()) - np.asarray(minor(w64, d64))))
+    assert err < 1e-10 * np.max(np.abs(check)), f"split and one-device batch differ: {err:.3g}"
     fns = {
+        f"batched simulate {n_configs} f64, {n_dev} devices": every_core(jnp.float64),
+        f"batched simulate {n_configs} f32, {n_dev} devices": every_core(jnp.float32),
         f"batched simulate {n_configs} f64": lambda: C.block(minor(w64, d64)),
         f"batched simulate {n_configs} f64 512-bit": lambda: C.block(minor512(w64, d64)),
         f"vmap {n_configs} f64": lambda: C.block(f64(w64, d64)),

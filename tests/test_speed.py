@@ -19,6 +19,7 @@ SCRIPTS = {
     "sweep_throughput": ["seconds_per_config_second", "configs"],
     "gradient_cost": ["cost_vs_forward", "temp_bytes", "gradients"],
     "vs_scipy_diffrax": ["runs", "time_to_accuracy", "reference_lines"],
+    "roofline": ["step_cost", "peak", "reached"],
 }
 
 
