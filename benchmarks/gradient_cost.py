@@ -5,7 +5,10 @@ outer-race defect, 1 s simulated by default). Measured in the same run, interlea
 forward run, reverse mode (`jax.grad`, checkpointed per internal sample as `simulate` does
 by default) and forward mode (`jax.jacfwd`, two tangents); the memory XLA assigns to each
 compiled function (its temporary buffers), and for reverse mode without checkpointing too.
-Run: `python benchmarks/gradient_cost.py [--quick] [--json PATH]`.
+`--parameters 2,10,50` also times both modes against the forward run for losses of that many
+parameters (half of them setting the width, half the depth, each through a fixed random linear
+combination: every parameter's tangent then travels through the whole loop, as a fit's would).
+Run: `python benchmarks/gradient_cost.py [--quick] [--parameters N,...] [--json PATH]`.
 """
 
 from __future__ import annotations
@@ -33,8 +36,51 @@ def temp_bytes(compiled) -> int | None:
         return None
 
 
+def by_parameter_count(counts: list[int], kw: dict, repeats: int) -> dict:
+    """Reverse and forward mode against the forward run, per number of parameters (process CPU
+    time, medians of interleaved repeats)."""
+    out = {}
+    for n in counts:
+        rng = np.random.default_rng(0)
+        a = jnp.asarray(0.1 * rng.normal(size=n // 2))
+        b = jnp.asarray(0.1 * rng.normal(size=n - n // 2))
+
+        def loss(p, a=a, b=b, n=n):
+            width = C.WIDTH * (1.0 + a @ p[: n // 2])
+            depth = C.DEPTH * (1.0 + b @ p[n // 2 :])
+            sim = bj.simulate(bj.OuterRaceDefect(width, depth), checks=False, **kw)
+            return jnp.mean(sim.signal**2)
+
+        p = jnp.zeros(n)
+        fns = {
+            "forward": jax.jit(loss),
+            "reverse": jax.jit(jax.grad(loss)),
+            "forward mode": jax.jit(jax.jacfwd(loss)),
+        }
+        for f in fns.values():
+            C.block(f(p))
+        g_rev, g_fwd = np.asarray(fns["reverse"](p)), np.asarray(fns["forward mode"](p))
+        assert np.max(np.abs(g_rev - g_fwd)) <= 1e-6 * np.max(np.abs(g_fwd))
+        times = {k: [] for k in fns}
+        for _ in range(repeats):
+            for k, f in fns.items():
+                t = time.process_time()
+                C.block(f(p))
+                times[k].append(time.process_time() - t)
+        med = {k: float(np.median(v)) for k, v in times.items()}
+        out[n] = {k: v / med["forward"] for k, v in med.items() if k != "forward"}
+    rows = [[str(n), f"{r['forward mode']:.2f}x", f"{r['reverse']:.2f}x"] for n, r in out.items()]
+    print("\nCost vs the forward run by number of parameters (CPU time):")
+    print(C.table(rows, ["parameters", "forward mode (jax.jacfwd)", "reverse (jax.grad)"]))
+    return out
+
+
 def main(argv=None) -> dict:
-    args = C.parser(__doc__.splitlines()[0]).parse_args(argv)
+    p = C.parser(__doc__.splitlines()[0])
+    p.add_argument(
+        "--parameters", default="", help="comma-separated parameter counts (e.g. 2,10,50)"
+    )
+    args = p.parse_args(argv)
     duration = 0.01 if args.quick else 1.0
     repeats = args.repeats or (2 if args.quick else 3)
     info = C.machine()
@@ -112,6 +158,9 @@ def main(argv=None) -> dict:
         "target_cost_met": bool(target_cost),
         "target_memory_met": bool(target_mem),
     }
+    if args.parameters:
+        counts = [int(c) for c in args.parameters.split(",")]
+        results["cost_by_parameter_count"] = by_parameter_count(counts, kw, repeats)
     assert np.isfinite(base)
     C.write_json(args.json, "gradient_cost", info, results)
     return results
