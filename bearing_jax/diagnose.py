@@ -57,7 +57,12 @@ their FTF sidebands alone.)
 is the family of largest evidence if that reaches `threshold_db`, else "none". With `margin`
 the distance in dB to the nearest alternative, that is `min(best - second, best - threshold)`
 for a fault and `threshold - best` for "none", `confidence = 1 - 10 ** (-margin / 10)`: 0 at a
-tie, 0.5 at 3 dB, 0.9 at 10 dB, 0.99 at 20 dB.
+tie, 0.5 at 3 dB, 0.9 at 10 dB, 0.99 at 20 dB. A "none" claims more than an absence of lines:
+that nothing impulsive is there to be located. Its confidence is therefore divided by
+`1 + K / QUIET_KURTOSIS`, K the kurtosis of the most impulsive band of either view's kurtogram
+(`Diagnosis.kurtosis`): an impulsive recording whose impacts form no kinematic lines (CWRU's
+ball faults: K = 6-11, ball evidence 6-9 dB, inside the 0-9 dB of noise) is a "none" of low
+confidence, not a confident one.
 
 **Threshold.** `DEFAULT_THRESHOLD_DB` = 14 dB. The best family's evidence of Gaussian noise
 (white or AR(1)-coloured, amplitude-modulated at fr and 2 fr, or with 19 shaft-harmonic tones
@@ -92,12 +97,14 @@ __all__ = [
     "METHODS",
     "MIN_REVOLUTIONS",
     "MAX_RPM_TOLERANCE",
+    "QUIET_KURTOSIS",
     "MIN_SAMPLES",
     "SHAFT_LINES",
     "SHAFT_VISIBLE_DB",
     "Diagnosis",
     "Line",
     "candidate_bands",
+    "confidence_from_margin",
     "diagnose",
     "diagnose_recording",
     "fault_harmonics",
@@ -123,6 +130,12 @@ MIN_SAMPLES = 1024
 MAX_RPM_TOLERANCE = 0.1
 """Largest relative speed uncertainty `diagnose` searches."""
 
+QUIET_KURTOSIS = 1.0
+"""Band kurtosis K at which a "none" keeps half its confidence, `/ (1 + K / QUIET_KURTOSIS)`.
+Gaussian noise gives 0, the healthy CWRU record 97 0.34 (its most impulsive band, either view),
+its ball-fault records 222, 223 and 226, whose 2 BSF lines are too smeared to score, 6-11; an
+envelope of constant height over a fraction q of the time gives 1 / q - 2."""
+
 
 class Diagnosis(eqx.Module):
     """Result of `diagnose` (plain Python values).
@@ -145,6 +158,10 @@ class Diagnosis(eqx.Module):
         rpm_given: the speed passed in (rev/min).
         bearing: the geometry's name.
         min_band_hz: the narrowest demodulation band considered (Hz).
+        kurtosis: the kurtosis of the most impulsive band of either view's kurtogram (0 for
+            Gaussian noise): how impulsive the recording is, whether or not its impacts
+            form the lines of a fault.
+        family_band: each family's `(view, (f_lo, f_hi))`: where it had its evidence.
     """
 
     fault: str
@@ -160,11 +177,14 @@ class Diagnosis(eqx.Module):
     rpm_given: float
     bearing: str
     min_band_hz: float
+    kurtosis: float = 0.0
+    family_band: dict[str, tuple[str, tuple[float, float]]] = eqx.field(default_factory=dict)
 
     def as_dict(self) -> dict:
         """The JSON form `{fault, confidence, rpm, fs, band_hz, view, evidence_db,
-        threshold_db, family_rpm, bearing, lines: [{name, hz, prominence_db}]}`, in plain
-        Python numbers rounded for reading (`view` is `method`: "prewhitened" or "raw")."""
+        threshold_db, family_rpm, bearing, kurtosis, family_band: {family: {view, band_hz}},
+        lines: [{name, hz, prominence_db}]}`, in plain Python numbers rounded for reading
+        (`view` is `method`: "prewhitened" or "raw")."""
         return {
             "fault": self.fault,
             "confidence": round(float(self.confidence), 4),
@@ -176,6 +196,11 @@ class Diagnosis(eqx.Module):
             "threshold_db": float(self.threshold_db),
             "family_rpm": {k: round(float(v), 2) for k, v in self.family_rpm.items()},
             "bearing": self.bearing,
+            "kurtosis": round(float(self.kurtosis), 3),
+            "family_band": {
+                f: {"view": view, "band_hz": [round(float(b), 2) for b in band]}
+                for f, (view, band) in self.family_band.items()
+            },
             "lines": [
                 {
                     "name": line.name,
@@ -262,14 +287,19 @@ def candidate_bands(
     return sorted(out, key=lambda c: -c[1])
 
 
-def _read_view(x, fs, rpm, geometry, tolerance, n_harmonics, method, specs) -> list[Reading]:
+def _read_view(
+    x, fs, rpm, geometry, tolerance, n_harmonics, method, specs
+) -> tuple[list[Reading], float]:
+    """Every candidate band's reading, and the kurtosis of the most impulsive band."""
     y = view_signal(x, method)
     bw_min = min_bandwidth_hz(geometry, rpm, n_harmonics, tolerance)
     kurtogram = sg.fast_kurtogram(y, fs, kurtogram_levels(y.shape[-1], fs, bw_min))
-    bands = [band for band, _, _ in candidate_bands(kurtogram, fs, bw_min)]
+    candidates = candidate_bands(kurtogram, fs, bw_min)
+    bands = [band for band, _, _ in candidates]
     if method == "raw":
         bands = bands[:1]  # raw bands may hold tones: only the most impulsive one
-    return [read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs) for b in bands]
+    readings = [read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs) for b in bands]
+    return readings, candidates[0][1]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -393,22 +423,31 @@ def diagnose(
 
     specs = line_specs(geometry, n_harmonics)
     methods = ("prewhitened", "raw") if method == "auto" else (method,)
-    readings = [
-        r
-        for m in methods
-        for r in _read_view(x, fs, rpm, geometry, tolerance, n_harmonics, m, specs)
-    ]
+    views = [_read_view(x, fs, rpm, geometry, tolerance, n_harmonics, m, specs) for m in methods]
+    readings = [r for view, _ in views for r in view]
+    kurtosis = max(k for _, k in views)
     return Diagnosis(
         fs=fs,
         threshold_db=threshold_db,
         rpm_given=rpm,
         bearing=geometry.name,
         min_band_hz=bw_min,
-        **_decide(readings, threshold_db, rpm),
+        kurtosis=kurtosis,
+        **_decide(readings, threshold_db, rpm, kurtosis),
     )
 
 
-def _decide(readings: list[Reading], threshold_db: float, rpm: float) -> dict:
+def confidence_from_margin(margin_db: float, fault: str = "outer", kurtosis: float = 0.0) -> float:
+    """The confidence of a call (module docstring): `1 - 10 ** (-margin_db / 10)`, clipped to
+    [0, 1]; for "none" divided by `1 + kurtosis / QUIET_KURTOSIS` (kurtosis clipped at 0), since
+    an impulsive recording without fault lines may hold a fault whose lines are smeared."""
+    c = float(np.clip(1.0 - 10.0 ** (-margin_db / 10.0), 0.0, 1.0))
+    if fault == "none":
+        c /= 1.0 + max(float(kurtosis), 0.0) / QUIET_KURTOSIS
+    return c
+
+
+def _decide(readings: list[Reading], threshold_db: float, rpm: float, kurtosis: float) -> dict:
     """The decision (module docstring) from every view and band's reading: the `Diagnosis`
     fields it determines."""
     best = {f: max(readings, key=lambda r, f=f: r.evidence[f]) for f in FAMILIES}
@@ -427,13 +466,14 @@ def _decide(readings: list[Reading], threshold_db: float, rpm: float) -> dict:
         rpm_out = reading.shaft_rpm if reading.shaft_rpm is not None else rpm
     return dict(
         fault=fault,
-        confidence=float(np.clip(1.0 - 10.0 ** (-margin / 10.0), 0.0, 1.0)),
+        confidence=confidence_from_margin(margin, fault, kurtosis),
         rpm=float(rpm_out),
         band_hz=(float(reading.band_hz[0]), float(reading.band_hz[1])),
         lines=tuple(line for f in (*ranked, "shaft") for line in reading.lines[f]),
         evidence_db=evidence,
         family_rpm=family_rpm,
         method=reading.method,
+        family_band={f: (best[f].method, tuple(map(float, best[f].band_hz))) for f in FAMILIES},
     )
 
 

@@ -10,8 +10,21 @@ slip, and white sensor noise at 10, 0 or -5 dB SNR. `diagnose` then gets the sig
 the nominal speed and the right bearing, with its defaults. The table lists every call, the
 summary how often a fault is named right, and, by confidence, how often a call is right.
 
+The SNR is that of a faulty bearing of the rig: a faulty recording's noise is `SNR` dB below its
+own power, a healthy recording's the same as the outer-race fault of that case's size would get
+on the same rig (the same sensor records both). A healthy bearing's own vibration (the varying
+compliance at the ball-pass frequency: smooth, periodic, no impacts) is tens of dB weaker than a
+fault's impacts; scaled to 10 dB above the noise it would be a rig whose sensor noise falls with
+the bearing's condition, and its BPFO lines a fault-free vibration no real sensor records so
+clearly.
+
+With the data folder of CWRU records present (`--data`, default ../shared/data/cwru), every
+record there is diagnosed too (its catalog's bearing), as a second table of calls and
+calibration.
+
     .venv/bin/python identify/diagnosis_rigs.py --out /tmp/dr              # 48 recordings
     .venv/bin/python identify/diagnosis_rigs.py --quick --out /tmp/dr      # 8, a smoke test
+    .venv/bin/python identify/diagnosis_rigs.py --cases 96 --out /tmp/dr   # the first 96
 
 Writes `diagnosis_rigs.md` and `diagnosis_rigs.json`, with `--readme` also the section of that
 name in identify/README.md; progress goes to stderr.
@@ -21,11 +34,13 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import _study  # sibling module (identify/ is not a package)
 import numpy as np
 
 import bearing_jax as bj
+from bearing_jax.data import load_recording
 from bearing_jax.records import make_defect
 
 BEARINGS = ("6205", "6203", "MFPT", "KAt-6203", "UER204", "ZA-2115")
@@ -39,7 +54,9 @@ SLIP_RMS = 0.01
 WIDTH_MM = (0.2, 0.6)
 DEPTH_UM = (2.0, 6.0)
 DURATION_S = 2.0
-CONFIDENCE_BINS = (0.0, 0.5, 0.8, 0.95, 1.0)
+CONFIDENCE_BINS = (0.0, 0.25, 0.5, 0.75, 0.9, 1.0)
+CWRU_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cwru"
+REFERENCE_FAULT = "outer"  # the fault whose power sets a healthy recording's noise
 
 
 def draw_cases(n: int, seed: int) -> list[dict]:
@@ -66,22 +83,30 @@ def draw_cases(n: int, seed: int) -> list[dict]:
     return cases
 
 
-def recording(case: dict) -> np.ndarray:
-    """The simulated recording of `case`: resonator acceleration with slip and sensor noise."""
+def _clean(case: dict, fault: str) -> np.ndarray:
     params = bj.ModelParameters(
         resonator=bj.Resonator(frequency_hz=case["resonator_hz"]),
         slip=bj.Slip.random(SLIP_RMS, seed=case["seed"]),
     )
-    defect = make_defect(case["fault"], case["width"], case["depth"])
     sim = bj.simulate(
-        defect,
+        make_defect(fault, case["width"], case["depth"]),
         rpm=case["rpm"],
         duration=DURATION_S,
         fs=case["fs"],
         bearing_name=case["bearing"],
         params=params,
     )
-    return np.asarray(bj.add_sensor_noise(sim.signal, snr_db=case["snr_db"], seed=case["seed"]))
+    return np.asarray(sim.signal)
+
+
+def recording(case: dict) -> np.ndarray:
+    """The simulated recording of `case`: resonator acceleration with slip and sensor noise
+    `snr_db` below the power of the case's fault, or for a healthy bearing of the outer-race
+    fault of the same size on the same rig (module docstring)."""
+    x = _clean(case, case["fault"])
+    reference = x if case["fault"] != "none" else _clean(case, REFERENCE_FAULT)
+    rms = np.sqrt(np.mean(reference**2) / 10.0 ** (case["snr_db"] / 10.0))
+    return np.asarray(bj.add_sensor_noise(x, rms=rms, seed=case["seed"]))
 
 
 def run_case(case: dict) -> dict:
@@ -94,9 +119,38 @@ def run_case(case: dict) -> dict:
         "confidence": float(d.confidence),
         "right": d.fault == case["fault"],
         "evidence_db": {k: float(v) for k, v in d.evidence_db.items()},
+        "kurtosis": float(d.kurtosis),
         "view": d.method,
         "seconds": time.perf_counter() - t0,
     }
+
+
+def run_cwru(folder: Path) -> list[dict]:
+    """Every CWRU record in `folder`, diagnosed with its catalog's bearing."""
+    results = []
+    for path in sorted(folder.glob("*.mat")):
+        t0 = time.perf_counter()
+        rec = load_recording(path)
+        bearing = rec.info.get("bearing") or "6205"
+        d = bj.diagnose_recording(rec, bearing=bearing)
+        fault = rec.info["fault"]
+        results.append(
+            {
+                "record": rec.record,
+                "fault": fault,
+                "diameter_in": rec.info.get("diameter_in"),
+                "fs": rec.fs,
+                "called": d.fault,
+                "confidence": float(d.confidence),
+                "right": d.fault == fault,
+                "evidence_db": {k: float(v) for k, v in d.evidence_db.items()},
+                "kurtosis": float(d.kurtosis),
+                "view": d.method,
+                "seconds": time.perf_counter() - t0,
+            }
+        )
+        _study.log(f"CWRU {rec.record}: {fault} -> {d.fault} ({d.confidence:.2f})")
+    return results
 
 
 def calibration(results: list[dict]) -> list[dict]:
@@ -113,7 +167,43 @@ def calibration(results: list[dict]) -> list[dict]:
     return rows
 
 
-def markdown(results: list[dict], info: dict) -> str:
+def _summary(results: list[dict], faults) -> list[str]:
+    lines = ["", "| fault | recordings | named right |", "|---|---|---|"]
+    for fault in faults:
+        mine = [r for r in results if r["fault"] == fault]
+        lines.append(f"| {fault} | {len(mine)} | {sum(r['right'] for r in mine)} |")
+    lines += ["", "| confidence | calls | right |", "|---|---|---|"]
+    for row in calibration(results):
+        lines.append(f"| {row['lo']:g}-{row['hi']:g} | {row['calls']} | {row['right']} |")
+    wrong = sum(not r["right"] and r["confidence"] > 0.5 for r in results)
+    right = sum(r["right"] for r in results)
+    return [
+        "",
+        f"{right} of {len(results)} named right; {wrong} wrong call(s) above confidence 0.5.",
+    ]
+
+
+def _cwru_markdown(results: list[dict]) -> list[str]:
+    rows = [
+        [
+            str(r["record"]),
+            f"{r['fs'] / 1e3:.0f}",
+            r["fault"] + (f' {r["diameter_in"]:.3f}"' if r["diameter_in"] else ""),
+            r["called"],
+            f"{r['confidence']:.2f}",
+            ", ".join(f"{v:.1f}" for v in r["evidence_db"].values()),
+            f"{r['kurtosis']:.2f}",
+            "yes" if r["right"] else "**no**",
+        ]
+        for r in results
+    ]
+    columns = ["record", "fs kHz", "fault", "called", "confidence",
+               "evidence outer, inner, ball dB", "kurtosis", "right"]  # fmt: skip
+    lines = ["", "### CWRU records", ""] + _study.table(columns, rows)
+    return lines + _summary(results, FAULTS)
+
+
+def markdown(results: list[dict], info: dict, cwru: list[dict] | None = None) -> str:
     rows = [
         [
             str(r["case"]),
@@ -132,24 +222,17 @@ def markdown(results: list[dict], info: dict) -> str:
     columns = ["case", "bearing", "rpm", "fs kHz", "resonance kHz", "SNR dB", "fault", "called",
                "confidence", "right"]  # fmt: skip
     lines = ["# Diagnosis across rigs", "", _study.machine_line(info), ""]
-    lines += _study.table(columns, rows)
-    lines += ["", "| fault | recordings | named right |", "|---|---|---|"]
-    for fault in FAULTS:
-        mine = [r for r in results if r["fault"] == fault]
-        lines.append(f"| {fault} | {len(mine)} | {sum(r['right'] for r in mine)} |")
-    lines += ["", "| confidence | calls | right |", "|---|---|---|"]
-    for row in calibration(results):
-        lines.append(f"| {row['lo']:g}-{row['hi']:g} | {row['calls']} | {row['right']} |")
-    wrong = sum(not r["right"] and r["confidence"] > 0.5 for r in results)
-    right = sum(r["right"] for r in results)
-    summary = f"{right} of {len(results)} named right; {wrong} wrong call(s) above confidence 0.5."
-    return "\n".join([*lines, "", summary]) + "\n"
+    lines += _study.table(columns, rows) + _summary(results, FAULTS)
+    if cwru:
+        lines += _cwru_markdown(cwru)
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
     p = _study.parser(__doc__, "8 recordings instead of 48")
     p.add_argument("--cases", type=int, default=None, help="number of recordings (default 48)")
     p.add_argument("--seed", type=int, default=_study.DEFAULT_SEED, help="seed of the draw")
+    p.add_argument("--data", type=Path, default=CWRU_DIR, help="folder of CWRU records")
     args = p.parse_args(argv)
     n = args.cases or (8 if args.quick else 48)
     info = _study.machine()
@@ -162,9 +245,9 @@ def main(argv: list[str] | None = None) -> int:
             f" {case['fs'] / 1e3:.1f} kHz, {case['snr_db']:g} dB -> {result['called']}"
             f" ({result['confidence']:.2f}) in {result['seconds']:.1f} s"
         )
-    _study.write(
-        args, "diagnosis_rigs", markdown(results, info), {"machine": info, "cases": results}
-    )
+    cwru = run_cwru(args.data) if args.data.is_dir() and not args.quick else []
+    payload = {"machine": info, "cases": results, "cwru": cwru}
+    _study.write(args, "diagnosis_rigs", markdown(results, info, cwru), payload)
     return 0
 
 

@@ -20,6 +20,7 @@ from bearing_jax.diagnose import (
     DEFAULT_THRESHOLD_DB,
     Diagnosis,
     Line,
+    confidence_from_margin,
     diagnose,
     diagnose_recording,
     fault_harmonics,
@@ -48,7 +49,7 @@ EXPECTED = {
 }
 JSON_KEYS = {
     "fault", "confidence", "rpm", "fs", "band_hz", "lines", "view", "evidence_db",
-    "threshold_db", "family_rpm", "bearing",
+    "threshold_db", "family_rpm", "bearing", "kurtosis", "family_band",
 }  # fmt: skip
 CLI_JSON_KEYS = JSON_KEYS | {"recording", "warnings", "geometry"}
 
@@ -80,7 +81,7 @@ def impacts(
     period = 1.0 / rate_hz
     times = np.arange(0.0, duration, period)
     times = times + jitter * period * rng.standard_normal(times.size)
-    for t0 in times[times > 0]:
+    for t0 in times[(times > 0) & (times < duration)]:
         a = 1.0
         if modulation_hz is not None:
             a = 1.0 + depth * np.cos(2 * np.pi * modulation_hz * t0)
@@ -102,6 +103,9 @@ def test_outer_race_impacts_and_the_speed_search():
     assert d.evidence_db["outer"] > DEFAULT_THRESHOLD_DB > d.evidence_db["inner"]
     lo, hi = d.band_hz
     assert 0.0 <= lo < 3000.0 < hi <= FS / 2  # the band holds the ring's 3 kHz
+    out = d.as_dict()  # where each family had its evidence; the winner's is the band reported
+    assert out["family_band"]["outer"] == {"view": out["view"], "band_hz": out["band_hz"]}
+    assert set(out["family_band"]) == {"outer", "inner", "ball"}
 
 
 def test_inner_race_impacts_modulated_at_shaft_rate():
@@ -122,7 +126,22 @@ def test_white_noise_is_none():
     d = diagnose(x, FS, RPM)
     assert d.fault == "none"
     assert max(d.evidence_db.values()) < DEFAULT_THRESHOLD_DB
-    assert 0.0 < d.confidence <= 1.0
+    assert 0.5 < d.confidence <= 1.0
+    assert abs(d.kurtosis) < 0.3  # Gaussian noise: 0 within its estimate's scatter
+
+
+def test_impacts_without_fault_lines_are_an_unsure_none():
+    # Rings struck at random times (no period): as impulsive as a fault, but no kinematic
+    # lines. "none" is the call, but not a confident one: a fault whose lines are smeared
+    # (a ball whose spin axis wanders) looks the same.
+    x = impacts(0.7 * FREQS["bpfo"], jitter=0.3, noise=0.3, seed=4)
+    d = diagnose(x, FS, RPM)
+    assert d.fault == "none", d.evidence_db
+    assert d.kurtosis > 1.0
+    assert d.confidence < 0.5
+    assert confidence_from_margin(6.0, "none", d.kurtosis) < 0.5 * confidence_from_margin(6.0)
+    # A fault call's confidence is its margin's alone.
+    assert confidence_from_margin(6.0, "outer", 10.0) == confidence_from_margin(6.0)
 
 
 def test_scale_free_and_json_form():
@@ -234,6 +253,10 @@ def test_every_cwru_record_is_classified_right(cwru):
         assert abs(d.rpm / rec.rpm - 1.0) <= 0.0101
         assert d.fs == rec.fs
         assert 0.0 <= d.band_hz[0] < d.band_hz[1] <= rec.fs / 2
+    # The others (the ball faults 222, 223, 226): never a wrong call above confidence 0.5.
+    for r, (rec, d) in cwru.items():
+        if r not in EXPECTED:
+            assert d.fault == rec.info["fault"] or d.confidence <= 0.5, (r, d.fault, d.confidence)
 
 
 @pytest.mark.parametrize(
