@@ -13,10 +13,10 @@ summary how often a fault is named right, and, by confidence, how often a call i
 The SNR is that of a faulty bearing of the rig: a faulty recording's noise is `SNR` dB below its
 own power, a healthy recording's the same as the outer-race fault of that case's size would get
 on the same rig (the same sensor records both). A healthy bearing's own vibration (the varying
-compliance at the ball-pass frequency: smooth, periodic, no impacts) is tens of dB weaker than a
-fault's impacts; scaled to 10 dB above the noise it would be a rig whose sensor noise falls with
-the bearing's condition, and its BPFO lines a fault-free vibration no real sensor records so
-clearly.
+compliance at the ball-pass frequency: smooth, periodic, no impacts) is some 60 dB weaker than a
+fault's impacts (58-64 dB in cases 1, 9, 33 and 41); scaled to 10 dB above the noise it would
+be a rig whose sensor noise falls with the bearing's condition, and its BPFO lines a fault-free
+vibration no real sensor records so clearly.
 
 With the data folder of CWRU records present (`--data`, default ../shared/data/cwru), every
 record there is diagnosed too (its catalog's bearing), as a second table of calls and
