@@ -41,6 +41,7 @@ import numpy as np
 
 import bearing_jax as bj
 from bearing_jax.data import load_recording
+from bearing_jax.diagnose import diagnose_recording
 from bearing_jax.records import make_defect
 
 BEARINGS = ("6205", "6203", "MFPT", "KAt-6203", "UER204", "ZA-2115")
@@ -132,7 +133,7 @@ def run_cwru(folder: Path) -> list[dict]:
         t0 = time.perf_counter()
         rec = load_recording(path)
         bearing = rec.info.get("bearing") or "6205"
-        d = bj.diagnose_recording(rec, bearing=bearing)
+        d = diagnose_recording(rec, bearing=bearing)
         fault = rec.info["fault"]
         results.append(
             {
@@ -178,6 +179,7 @@ def _summary(results: list[dict], faults) -> list[str]:
     wrong = sum(not r["right"] and r["confidence"] > 0.5 for r in results)
     right = sum(r["right"] for r in results)
     return [
+        *lines,
         "",
         f"{right} of {len(results)} named right; {wrong} wrong call(s) above confidence 0.5.",
     ]
