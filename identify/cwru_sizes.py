@@ -5,15 +5,19 @@ For each record present in `../shared/data/cwru` (inner race 105-109 and 209, ou
 135 and 234; drive-end channel, in g: the loss is free of the transfer path, so units do not
 matter), the speed comes from the diagnosis (`diagnose(...).rpm`, the speed whose kinematic
 frequencies fit the fault lines, as `bearing-jax identify` does), and width and d_r are fitted in
-five model variants (`bearing_jax.identify.FitModel`):
+six model variants (`bearing_jax.identify.FitModel`):
 
 - `flat`: the paper's model, a flat extra clearance d_r over the width (`FitModel.simulator()`);
 - `ball`: d_r capped at the depth a ball can reach into a pit of that width (w^2 / (8 r));
-- `flat+res`, `ball+res`: the same with the rig model's housing resonator at 3.5 kHz, the
-  measured channel then being the resonator's acceleration;
+- `flat+res`, `ball+res`: the same with a housing resonator inside the ODE at 3.5 kHz (where
+  analyses of the CWRU drive end put its fault resonance), the measured channel then being the
+  resonator's acceleration;
 - `ball+res+interval`: `ball+res` with the interval prior (`IdentifyOptions.interval_prior`):
   where the record resolves an entry-exit interval, the model-free width it implies enters the
-  loss. This is `FitModel.rig()`, what `bearing-jax identify` fits a CWRU record with.
+  loss;
+- `ball+path+interval`: the ball profile, a one-mode transfer path fitted from the record
+  itself (no rig's resonance built in) and the interval prior. This is `FitModel.rig()`, what
+  `bearing-jax identify` fits a CWRU record with.
 
 The model-free interval width of every record is tabulated too. `ball+res` is the variant chosen
 beforehand as the principled one: the EDM pits are 0.28 mm deep, far deeper than a 7.94 mm ball
@@ -60,12 +64,16 @@ RECORDS = {"inner": (105, 106, 107, 108, 109, 209), "outer": (130, 131, 132, 133
 QUICK_RECORDS = (130, 209)
 INCH = 25.4e-3  # m
 RIG = FitModel.rig()
+# The CWRU drive end's fault resonance, 3-4 kHz in analyses of its records (docs/model.md):
+# `Resonator()`'s default, for the variants with a resonator inside the ODE.
+CWRU_RESONATOR = bj.ModelParameters(resonator=bj.Resonator())
 CONFIGS = {
     "flat": FitModel.simulator(),
     "ball": FitModel(profile="ball"),
-    "flat+res": FitModel(params=RIG.params),
-    "ball+res": FitModel(profile="ball", params=RIG.params),
-    "ball+res+interval": RIG,
+    "flat+res": FitModel(params=CWRU_RESONATOR),
+    "ball+res": FitModel(profile="ball", params=CWRU_RESONATOR),
+    "ball+res+interval": FitModel("ball", CWRU_RESONATOR, True),
+    "ball+path+interval": RIG,
 }
 PRINCIPLED = "ball+res"
 GROUPS = ("bands", "raw_lines", "envelope_lines")
@@ -342,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
         "configs": configs,
         "n_starts": options.n_starts,
         "max_iterations": options.max_iterations,
-        "resonator_hz": _resonator_hz(RIG),
+        "resonator_hz": _resonator_hz(CONFIGS["ball+res"]),
         "principled": PRINCIPLED,
         "quick": quick,
         "total_seconds": time.perf_counter() - start,

@@ -4,8 +4,10 @@ Reads every format `bearing_jax.data.load_recording` reads, checks that neither 
 catalog (for a `.mat` record) nor the diagnosis contradicts the fault asked for, fits with
 `bearing_jax.identify.identify` in the model `--model` names (`bearing_jax.identify.FitModel`;
 a progress line per iteration on stderr), and prints a summary or, with `--json`, exactly
-`{width_mm, depth_um, width_std_mm, depth_std_um, rpm, loss, converged, iterations, seconds}`.
-Also reports on stderr the model-free entry-exit interval (`identify.interval`) as a check.
+`{width_mm, depth_um, width_std_mm, depth_std_um, rpm, loss, converged, iterations, seconds}`
+(and `transfer_path`, the fitted path's modes, where the model fits one). With `--same-rig`,
+every FILE is fitted together (`bearing_jax.identify.identify_many`: one transfer path shared,
+one defect each), and the JSON lists one such object per recording. Also reports on stderr the model-free entry-exit interval (`identify.interval`) as a check.
 Exit codes: 0 converged, 1 the fit did not converge (the JSON still says so), 2 bad input.
 """
 
@@ -26,9 +28,9 @@ DESCRIPTION = (
 )
 MODEL_HELP = (
     "simulator: the paper's flat defect, as `bearing-jax simulate` makes recordings; rig: for a"
-    " real test rig, the ball's effective drop, a 3.5 kHz housing resonator and the model-free"
-    " entry-exit interval as one residual (the variant identify/cwru_sizes.py measured best on"
-    " CWRU); default auto: rig for a CWRU catalog record, simulator otherwise"
+    " real test rig, the ball's effective drop, a one-mode transfer path fitted from the"
+    " recording's own spectrum and the model-free entry-exit interval as one residual; default"
+    " auto: rig for a CWRU catalog record, simulator otherwise"
 )
 # The diagnosis contradicts the fault asked for from this confidence on.
 CONTRADICTING_CONFIDENCE = 0.5
@@ -43,7 +45,18 @@ MAX_FS = 1e7
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser("identify", help=HELP, description=DESCRIPTION)
     common.add_recording_arguments(p)
+    p.add_argument(
+        "more_files",
+        nargs="*",
+        metavar="FILE",
+        help="more recordings of the same rig, fitted together with --same-rig",
+    )
     p.add_argument("--fault", choices=FITTED_FAULTS, required=True)
+    p.add_argument(
+        "--same-rig",
+        action="store_true",
+        help="fit every FILE together: one transfer path shared (the rig's), one defect each",
+    )
     p.add_argument("--model", choices=("auto", *FIT_MODELS), default="auto", help=MODEL_HELP)
     p.add_argument(
         "--profile",
@@ -201,6 +214,13 @@ def _note_interval(recording, rpm: float, geometry, quiet: bool) -> None:
 
 def run(args: argparse.Namespace) -> int:
     _check_arguments(args)
+    if args.more_files and not args.same_rig:
+        raise common.UsageError(
+            "several recordings are fitted together only with --same-rig (one rig's"
+            " recordings); fit recordings of different rigs one at a time"
+        )
+    if args.same_rig:
+        return _run_same_rig(args)
     plot = None
     if args.plot is not None:
         plot = common.check_output_file("--plot", args.plot, overwrite=args.overwrite)
@@ -225,3 +245,53 @@ def run(args: argparse.Namespace) -> int:
     for warning in result.warnings():
         common.note(f"warning: {warning}", quiet=False)
     return 0 if result.converged else 1
+
+
+def _run_same_rig(args: argparse.Namespace) -> int:
+    """Every FILE fitted together (`identify_many`): one transfer path, one defect each."""
+    from ..identify import identify_many
+    from ..identify.many import DEFAULT_PATH
+
+    if args.plot is not None:
+        raise common.UsageError("--plot draws one fit: leave it out with --same-rig")
+    files = [args.file, *args.more_files]
+    loaded = [_load(argparse.Namespace(**{**vars(args), "file": f})) for f in files]
+    rates = {float(rec.fs) for rec, _, _ in loaded}
+    geometries = {geometry for _, _, geometry in loaded}
+    if len(rates) > 1 or len(geometries) > 1:
+        raise common.UsageError(
+            "--same-rig needs one sample rate and one bearing across the recordings, got"
+            f" {', '.join(f'{r:g} Hz' for r in sorted(rates))}"
+        )
+    catalog_record = all("fault" in rec.info for rec, _, _ in loaded)
+    name, model = choose_fit_model(args.model, catalog_record=catalog_record)
+    settings = {"n_starts": args.starts, "max_iterations": args.max_iterations}
+    settings["transfer_path"] = model.path or DEFAULT_PATH
+    if args.profile is not None:
+        settings["profile"] = args.profile
+    common.note(
+        f"fitting {len(files)} recordings of one rig together ({args.fault} race, the {name}"
+        f" model, one transfer path shared) ...",
+        quiet=args.quiet,
+    )
+    joint = identify_many(
+        [rec.signal for rec, _, _ in loaded],
+        rates.pop(),
+        [rpm for _, rpm, _ in loaded],
+        fault=args.fault,
+        bearing_name=loaded[0][2],
+        params=model.params,
+        options=model.options(**settings),
+    )
+    outs = [{"file": f, **r.as_dict()} for f, r in zip(files, joint.results, strict=True)]
+    if args.json:
+        common.print_json({"recordings": outs, "loss": joint.loss, "converged": joint.converged})
+    else:
+        print(f"transfer path: {joint.path.describe()}")
+        for out in outs:
+            print(out["file"])
+            _print_result(out, False)
+    for f, result in zip(files, joint.results, strict=True):
+        for warning in result.warnings():
+            common.note(f"warning: {f}: {warning}", quiet=False)
+    return 0 if joint.converged else 1

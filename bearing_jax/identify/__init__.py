@@ -15,6 +15,8 @@ from .interval import entry_exit_interval as entry_exit_interval
 from .loss import LossWeights as LossWeights
 from .loss import expected_features as expected_features
 from .loss import residuals as residuals
+from .many import JointIdentification as JointIdentification
+from .many import identify_many as identify_many
 from .methods import AbstractFitMethod as AbstractFitMethod
 from .methods import Adam as Adam
 from .methods import LevenbergMarquardt as LevenbergMarquardt
@@ -22,3 +24,5 @@ from .options import IdentifyOptions as IdentifyOptions
 from .parameters import Bounds as Bounds
 from .parameters import DefectEstimate as DefectEstimate
 from .result import Identification as Identification
+from .transfer_path import TransferPath as TransferPath
+from .transfer_path import TransferPathFit as TransferPathFit

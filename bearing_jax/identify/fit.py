@@ -121,19 +121,41 @@ def identify(
     )
     starts = _starts(options, bounds, rpm)
     scan = _interval_scan(signal, fs, rpm, evaluator.problem.geometry, bounds, options)
-    starts = np.concatenate([starts, scan]) if len(scan) else starts
+    starts = evaluator.with_path(np.concatenate([starts, scan]) if len(scan) else starts)
     u = starts[int(np.argmin(_start_losses(evaluator, starts, options)))]
     u, ev, history, converged = _minimise(evaluator, u, options, progress)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
-    p = to_physical(jnp.asarray(u), bounds, rpm)
-    width_std, depth_std = laplace_std(J, r, u, bounds)
+    own = np.asarray(u)[: bounds.n_params]
+    std = laplace_std(J, r, u, bounds)
+    path = evaluator.problem.path(jnp.asarray(u))
+    return result(evaluator, ev, own, std, bounds, rpm, history, converged, t_start, path=path)
+
+
+def result(
+    evaluator: Evaluator,
+    ev,
+    own,
+    std,
+    bounds,
+    rpm,
+    history,
+    converged,
+    t_start,
+    *,
+    loss=None,
+    path=None,
+) -> Identification:
+    """The `Identification` of one recording's fit: its defect's unconstrained values `own`,
+    their (width, depth) std, its evaluation `ev` at the optimum; `loss` its own (default: the
+    fit's last)."""
+    p = to_physical(jnp.asarray(own), bounds, rpm)
     return Identification(
         width=float(p.width),
         depth=float(p.depth),
-        width_std=width_std,
-        depth_std=depth_std,
+        width_std=std[0],
+        depth_std=std[1],
         rpm=float(p.rpm),
-        loss=history[-1],
+        loss=history[-1] if loss is None else loss,
         history=np.asarray(history),
         converged=bool(converged and np.isfinite(history[-1])),
         iterations=len(history) - 1,
@@ -142,7 +164,8 @@ def identify(
         noise=float(ev.noise),
         recorded=evaluator.recorded,
         simulated=ev.simulated,
-        at_bound=at_bound(u),
+        at_bound=at_bound(own),
+        path=path,
     )
 
 
@@ -209,7 +232,7 @@ def linearised_estimate(
     if bounds is None:
         bounds = args["bounds"] = Bounds.for_bearing(args["bearing_name"], fault)
     evaluator = Evaluator.create(**{**args, "fs": fs, "rpm": rpm})
-    u = to_unconstrained(width, depth, bounds, rpm, rpm)
+    u = jnp.asarray(evaluator.with_path(to_unconstrained(width, depth, bounds, rpm, rpm))[0])
     _, ev, _ = evaluator.at_prediction(u)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     step = np.linalg.lstsq(J, -r, rcond=None)[0]

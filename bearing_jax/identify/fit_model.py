@@ -3,11 +3,10 @@
 `FitModel.simulator()` is the paper's model, flat defect and no transfer path: the model
 `bearing-jax simulate` makes recordings with, right for those. `FitModel.rig()` is for a real
 test rig: the ball profile (an EDM pit is far deeper than a ball can sink into it, so the
-ball sees its effective drop, `defects.ball_drop`), a housing resonator (`model.Resonator`'s
-default, 3.5 kHz, where reports put the CWRU drive-end fault resonance) through which the
-accelerometer sees the impacts, and the model-free entry-exit interval as one residual where
-the sample rate resolves it (`IdentifyOptions.interval_prior`): the variant
-`identify/cwru_sizes.py` measures best on the CWRU records (docs/identification.md).
+ball sees its effective drop, `defects.ball_drop`), a transfer path from the housing to the
+sensor fitted with the defect (`transfer_path`: one mode, started from the recording's own PSD
+peak, so no rig's resonance is built in), and the model-free entry-exit interval as one residual
+where the sample rate resolves it (`IdentifyOptions.interval_prior`) (docs/identification.md).
 """
 
 from __future__ import annotations
@@ -16,11 +15,17 @@ import equinox as eqx
 
 from ..model import ModelParameters, Resonator
 from .options import IdentifyOptions
+from .transfer_path import TransferPathFit
+
+# The rig model's transfer path: one mode (the dominant structural resonance in the band the
+# features read; more modes are `TransferPathFit(n_modes=...)`).
+RIG_PATH_MODES = 1
 
 
 class FitModel(eqx.Module):
     """What `identify` fits a recording with: the defect profile, the model's parameters (a
-    housing resonator or none) and whether the entry-exit interval enters the loss.
+    housing resonator inside the ODE or none), the transfer path fitted outside it, and whether
+    the entry-exit interval enters the loss.
 
     `params` goes to `identify(params=...)`, `options(...)` gives the `IdentifyOptions`.
 
@@ -28,11 +33,13 @@ class FitModel(eqx.Module):
         profile: "flat" (the paper's defect) or "ball" (d_r capped at the ball's reach).
         params: the simulator's parameters; None: `ModelParameters()` (no resonator).
         interval_prior: see `IdentifyOptions.interval_prior`.
+        path: see `IdentifyOptions.transfer_path`.
     """
 
     profile: str = "flat"
     params: ModelParameters | None = None
     interval_prior: bool = False
+    path: TransferPathFit | None = None
 
     @classmethod
     def simulator(cls) -> FitModel:
@@ -40,29 +47,38 @@ class FitModel(eqx.Module):
         return cls()
 
     @classmethod
-    def rig(cls, resonator: Resonator = Resonator()) -> FitModel:  # noqa: B008 (immutable)
-        """A real rig: the ball profile, a housing `resonator` and the interval prior."""
-        return cls("ball", ModelParameters(resonator=resonator), True)
+    def rig(cls, path: TransferPathFit | None = None) -> FitModel:
+        """A real rig: the ball profile, a fitted transfer path (default: one mode from the
+        recording's spectrum) and the interval prior."""
+        path = TransferPathFit(RIG_PATH_MODES) if path is None else path
+        return cls("ball", None, True, path)
 
     @property
     def resonator(self) -> Resonator | None:
         return None if self.params is None else self.params.resonator
 
     def options(self, **settings) -> IdentifyOptions:
-        """`IdentifyOptions(**settings)` with this model's profile and interval prior (a
-        `profile` in `settings` overrides the model's)."""
-        return IdentifyOptions(
-            **{"profile": self.profile, "interval_prior": self.interval_prior, **settings}
-        )
+        """`IdentifyOptions(**settings)` with this model's profile, interval prior and transfer
+        path (any of them in `settings` overrides the model's)."""
+        own = {
+            "profile": self.profile,
+            "interval_prior": self.interval_prior,
+            "transfer_path": self.path,
+        }
+        return IdentifyOptions(**{**own, **settings})
 
     def description(self) -> str:
-        """In words, e.g. "ball profile, 3.5 kHz housing resonator, entry-exit interval prior"."""
+        """In words, e.g. "ball profile, 1-mode transfer path fitted, entry-exit interval
+        prior"."""
         parts = ["the paper's flat defect" if self.profile == "flat" else f"{self.profile} profile"]
         resonator = self.resonator
-        if resonator is None:
-            parts.append("no resonator")
-        else:
+        if resonator is not None:
             parts.append(f"{float(resonator.frequency_hz) / 1e3:g} kHz housing resonator")
+        if self.path is not None:
+            kind = "fixed" if self.path.fixed else "fitted"
+            parts.append(f"{self.path.n_modes}-mode transfer path {kind}")
+        if resonator is None and self.path is None:
+            parts.append("no transfer path")
         if self.interval_prior:
             parts.append("entry-exit interval prior")
         return ", ".join(parts)

@@ -8,6 +8,7 @@ from ..defects import OuterRaceDefect, defect_type
 from ..geometry import BearingGeometry, bearing
 from .features import sideband_resolving_turns
 from .methods import AbstractFitMethod, LevenbergMarquardt, fit_method
+from .transfer_path import TransferPathFit
 
 # Default feature windows (s); the inner race's is rounded to whole shaft turns.
 OUTER_WINDOW_S = 0.2
@@ -46,6 +47,9 @@ class IdentifyOptions(eqx.Module):
             transfer path, and the interval is not.
         interval_scan: the most extra starts scanned across the widths around each of the
             highest peaks of a long defect's entry-exit autocorrelation (see `fit`); 0: none.
+        transfer_path: the transfer path from the housing to the sensor fitted with the
+            defect (`transfer_path.TransferPathFit`: a few modes, started from the
+            recording's PSD peaks); None: the simulated channel is compared as it is.
         method: the fit method, `LevenbergMarquardt()` (the default) or `Adam()`, or its
             name "lm" or "adam" (see `methods`).
         rtol: convergence: relative loss decrease per iteration.
@@ -62,6 +66,7 @@ class IdentifyOptions(eqx.Module):
     coherent_raw_lines: bool = True
     interval_prior: bool = False
     interval_scan: int = 32
+    transfer_path: TransferPathFit | None = None
     method: AbstractFitMethod = eqx.field(default=LevenbergMarquardt(), converter=fit_method)
     rtol: float = 1e-4
     step_tol: float = 1e-3

@@ -88,10 +88,11 @@ def _from_box(p, lo, hi):
 
 
 def to_physical(u: Array, bounds: Bounds, nominal_rpm: float) -> DefectEstimate:
-    """Unconstrained vector u (2 or 3 entries) to physical parameters."""
+    """Unconstrained vector u (its first `bounds.n_params` entries: width, depth and, when
+    fitted, speed; a transfer path's follow) to physical parameters."""
     rpm = (
         nominal_rpm * (1.0 + bounds.rpm_tolerance * jnp.tanh(u[2]))
-        if u.shape[0] == 3
+        if bounds.rpm_tolerance > 0
         else (jnp.asarray(nominal_rpm, u.dtype))
     )
     return DefectEstimate(

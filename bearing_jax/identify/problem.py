@@ -7,6 +7,12 @@ another run). Both take the fitted vector, the recorded features and the setting
 arguments, so a second recording of the same length, rate and settings reuses the compiled
 code (the speed is traced; the solver's sub-step count, which sets shapes, comes from a speed
 rounded with `canonical_step_rpm`). `Evaluator` ties them to one recording.
+
+With a transfer path (`IdentifyOptions.transfer_path`), the fitted vector is the defect's
+parameters followed by the path's (`transfer_path`), the solver run gives the housing's
+acceleration and its forward-mode Jacobian with respect to the defect's parameters only, and the
+path filters it outside the solver: the path's columns of the Jacobian cost FFTs, not tangents
+carried through the RK4 steps.
 """
 
 from __future__ import annotations
@@ -29,6 +35,15 @@ from .interval import entry_exit_interval
 from .loss import LossWeights, Residuals, expected_features, residuals
 from .options import IdentifyOptions
 from .parameters import Bounds, to_physical
+from .transfer_path import (
+    PathBox,
+    TransferPath,
+    TransferPathFit,
+    apply_path,
+    path_from_unconstrained,
+    path_start,
+    path_to_unconstrained,
+)
 
 MIN_FAULT_PERIODS = 20
 # The model-free interval width's systematic error: the read-out lands within about 10 % of
@@ -83,6 +98,21 @@ class Problem(eqx.Module):
     # The model-free width and its error (m), or nan: an extra residual when finite.
     interval_width: Array
     interval_sigma: Array
+    # The transfer path: None (the simulated channel as it is), a fixed path, or the box of a
+    # fitted one (its parameters follow the defect's in u).
+    path_fixed: TransferPath | None = None
+    path_box: PathBox | None = None
+    n_settle: int = eqx.field(static=True, default=0)
+
+    @property
+    def has_path(self) -> bool:
+        return self.path_fixed is not None or self.path_box is not None
+
+    def path(self, u: Array) -> TransferPath | None:
+        """The transfer path at u (None without one)."""
+        if self.path_box is not None:
+            return path_from_unconstrained(u[self.bounds.n_params :], self.path_box)
+        return self.path_fixed
 
     def residuals(
         self, u: Array, simulated: Features, recorded: Features, reference: Features
@@ -98,6 +128,8 @@ class Problem(eqx.Module):
         return jnp.concatenate([out.residuals, prior[None]]), out
 
     def simulated_features(self, u: Array) -> Features:
+        if self.has_path:
+            return self.sensor_features(u, self.housing_signal(u))
         p = to_physical(u, self.bounds, self.rpm)
         defect = defect_type(self.fault)(width=p.width, depth=p.depth, profile=self.profile)
         model = dict(bearing_name=self.geometry, params=self.params)
@@ -106,6 +138,24 @@ class Problem(eqx.Module):
         solver = dict(step_deg=self.step_deg, step_rpm=self.step_rpm, throw=False, checks=False)
         sim = simulate(defect, rpm=p.rpm, **model, **timing, **solver)
         return features(sim.signal[: self.n_samples], self.fs, p.rpm, self.geometry, self.spec)
+
+    def housing_signal(self, u: Array) -> Array:
+        """The simulated housing acceleration at u from rest, settling time included (the
+        path filters it from rest, `sensor_features`)."""
+        p = to_physical(u, self.bounds, self.rpm)
+        defect = defect_type(self.fault)(width=p.width, depth=p.depth, profile=self.profile)
+        n = self.n_settle + self.n_samples
+        timing = dict(duration=n / self.fs, fs=self.fs, settle=0.0)
+        solver = dict(step_deg=self.step_deg, step_rpm=self.step_rpm, throw=False, checks=False)
+        model = dict(bearing_name=self.geometry, params=self.params)
+        return simulate(defect, rpm=p.rpm, **model, **timing, **solver).signal[:n]
+
+    def sensor_features(self, u: Array, housing: Array) -> Features:
+        """The features of `housing` (`housing_signal`) as the sensor reads it through the
+        path at u, the settling time dropped."""
+        p = to_physical(u, self.bounds, self.rpm)
+        x = apply_path(housing, self.fs, self.path(u))[self.n_settle :]
+        return features(x, self.fs, p.rpm, self.geometry, self.spec)
 
 
 class Simulation(eqx.Module):
@@ -133,11 +183,33 @@ class Evaluation(eqx.Module):
 def simulate_features(u: Array, problem: Problem) -> Simulation:
     """The expensive part of an evaluation: the solver run, differentiated in forward mode."""
 
+    if problem.has_path:
+        return _simulate_through_path(u, problem)
+
     def twice(v):
         sim = problem.simulated_features(v)
         return sim, sim
 
     jac, sim = jax.jacfwd(twice, has_aux=True)(u)
+    return Simulation(sim, jac)
+
+
+def _simulate_through_path(u: Array, problem: Problem) -> Simulation:
+    """`simulate_features` with a transfer path: the housing signal's Jacobian with respect to
+    the defect's parameters through the solver, then the path and the features (their direct
+    dependence on u, the path's parameters among it, plus the housing signal's)."""
+    n_defect = problem.bounds.n_params
+
+    def housing(v):
+        h = problem.housing_signal(jnp.concatenate([v, u[n_defect:]]))
+        return h, h
+
+    housing_jac, h = jax.jacfwd(housing, has_aux=True)(u[:n_defect])
+    sim = problem.sensor_features(u, h)
+    direct = jax.jacfwd(lambda v: problem.sensor_features(v, h))(u)
+    _, along = jax.linearize(lambda x: problem.sensor_features(u, x), h)
+    through = jax.vmap(along, in_axes=-1, out_axes=-1)(housing_jac)
+    jac = jax.tree.map(lambda d, t: d.at[..., :n_defect].add(t), direct, through)
     return Simulation(sim, jac)
 
 
@@ -191,12 +263,27 @@ def _interval_prior(x, fs, rpm, geometry, options: IdentifyOptions) -> dict:
     return {"interval_width": jnp.asarray(iv.width_m), "interval_sigma": jnp.asarray(sigma)}
 
 
+def _path_settings(x, fs, fit: TransferPathFit | None, spec: FeatureSpec, settle: float) -> dict:
+    """The `Problem` fields of transfer path `fit` for recording x, and its unconstrained
+    start (`path_u0`)."""
+    if fit is None:
+        return {"path_u0": np.zeros(0)}
+    start = fit.start if fit.start is not None else path_start(x, fs, fit.n_modes, spec.band_lo_hz)
+    out = {"n_settle": int(round(settle * fs))}
+    if fit.fixed:
+        return {**out, "path_fixed": start, "path_u0": np.zeros(0)}
+    box = PathBox.around(start, fs)
+    return {**out, "path_box": box, "path_u0": np.asarray(path_to_unconstrained(start, box))}
+
+
 class Evaluator(eqx.Module):
     """One recording's fit problem and features, and the evaluations of the model against it
     (`evaluate`, `at_prediction`, `start_losses`)."""
 
     problem: Problem
     recorded: Features
+    # The transfer path's start in unconstrained numbers (empty without a fitted path).
+    path_u0: np.ndarray = eqx.field(default_factory=lambda: np.zeros(0))
 
     @classmethod
     def create(
@@ -209,6 +296,8 @@ class Evaluator(eqx.Module):
         n_window = min(int(round(options.window_seconds(fault, rpm, geometry) * fs)), x.size)
         if spec is None:
             spec = FeatureSpec.for_recording(fault, fs, rpm, geometry, window_s=n_window / fs)
+        path = _path_settings(x, fs, options.transfer_path, spec, options.settle)
+        path_u0 = path.pop("path_u0")
         problem = Problem(
             fault=fault,
             fs=fs,
@@ -224,12 +313,19 @@ class Evaluator(eqx.Module):
             settle=float(options.settle),
             rpm=jnp.asarray(rpm),
             **_interval_prior(x, fs, rpm, geometry, options),
+            **path,
         )
         samples = jnp.asarray(x)
         recorded = _recording_features(
             samples, fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
         )
-        return cls(problem, recorded)
+        return cls(problem, recorded, path_u0)
+
+    def with_path(self, rows: np.ndarray) -> np.ndarray:
+        """Rows of defect parameters (unconstrained) with the path's start appended."""
+        rows = np.atleast_2d(np.asarray(rows))
+        tail = np.broadcast_to(self.path_u0, (rows.shape[0], self.path_u0.size))
+        return np.concatenate([rows, tail], axis=1)
 
     def evaluate(
         self, u, reference: Features, simulation: Simulation | None = None

@@ -8,6 +8,7 @@ import equinox as eqx
 import numpy as np
 
 from .features import Features
+from .transfer_path import TransferPath
 
 # Relative Laplace std of d_r above which `Identification.warnings` calls it loose.
 LOOSE_DEPTH = 0.2
@@ -29,6 +30,7 @@ class Identification(eqx.Module):
         recorded, simulated: features of the recording and of the fitted simulation.
         at_bound: (width, depth): whether each estimate sits on its search box's edge
             (within 1 % of the box, in log scale).
+        path: the transfer path at the optimum (`IdentifyOptions.transfer_path`), or None.
     """
 
     width: float
@@ -46,6 +48,7 @@ class Identification(eqx.Module):
     recorded: Features
     simulated: Features
     at_bound: tuple[bool, bool] = (False, False)
+    path: TransferPath | None = None
 
     def warnings(self) -> list[str]:
         """What a user should know before trusting the numbers (empty when nothing)."""
@@ -95,4 +98,13 @@ class Identification(eqx.Module):
             "converged": self.converged,
             "iterations": self.iterations,
             "seconds": self.seconds,
+            **({} if self.path is None else {"transfer_path": _path_dict(self.path)}),
         }
+
+
+def _path_dict(path: TransferPath) -> dict:
+    return {
+        "frequencies_hz": [float(v) for v in np.asarray(path.frequencies_hz)],
+        "damping_ratios": [float(v) for v in np.asarray(path.damping_ratios)],
+        "gains": [float(v) for v in np.asarray(path.gains)],
+    }

@@ -7,15 +7,17 @@ from matplotlib.figure import Figure
 
 
 def plot_identification(result, path=None, *, dpi: int = 110) -> Figure:
-    """Loss per iteration, and the recorded features against the fitted simulation's
-    (scaled by the fitted gain, with the fitted noise floor on the PSD bands)."""
-    fig = Figure(figsize=(10, 6.5), layout="constrained")
+    """Loss per iteration, and every fitted feature group of the recording beside the fitted
+    simulation's (scaled by the fitted gain, with the fitted noise floor on the PSD bands): the
+    envelope lines, the raw-spectrum lines and the PSD bands; with a fitted transfer path, its
+    modes in the bands' title."""
+    fig = Figure(figsize=(10, 9), layout="constrained")
     fig.suptitle(
         f"Fit: width {result.width * 1e3:.3f} +- {result.width_std * 1e3:.3f} mm, "
         f"d_r {result.depth * 1e6:.2f} +- {result.depth_std * 1e6:.2f} um "
         f"({'converged' if result.converged else 'NOT converged'})"
     )
-    grid = fig.add_gridspec(2, 2)
+    grid = fig.add_gridspec(3, 2)
     ax = fig.add_subplot(grid[0, 0])
     ax.semilogy(np.arange(len(result.history)), result.history, "o-")
     ax.set_xlabel("iteration")
@@ -31,13 +33,26 @@ def plot_identification(result, path=None, *, dpi: int = 110) -> Figure:
     ax.set_title("Squared-envelope lines")
     ax.legend()
     ax = fig.add_subplot(grid[1, :])
+    k = np.arange(1, len(rec.raw_lines) + 1)
+    ax.semilogy(k, np.maximum(np.asarray(rec.raw_lines), 1e-300), "o", label="recording")
+    fitted = np.maximum(result.gain * np.asarray(sim.raw_lines), 1e-300)
+    ax.semilogy(k, fitted, "s", mfc="none", label="fitted model")
+    ax.set_xlabel("raw-spectrum line (harmonic of the fault frequency)")
+    ax.set_ylabel("power (u^2)")
+    ax.set_title("Raw-spectrum lines")
+    ax.legend()
+    ax = fig.add_subplot(grid[2, :])
     idx = np.arange(len(rec.bands))
     ax.semilogy(idx, np.asarray(rec.bands), "o-", label="recording")
     ax.semilogy(idx, result.gain * np.asarray(sim.bands) + result.noise, "s--", label="fitted")
     ax.semilogy(idx, result.gain * np.asarray(sim.bands), ":", label="fitted, without noise")
     ax.set_xlabel("log-spaced PSD band (low to 0.45 fs)")
     ax.set_ylabel("PSD (u^2/Hz)")
-    ax.set_title("Spectrum shape")
+    path_fitted = result.path
+    title = "Spectrum shape"
+    if path_fitted is not None:
+        title += f" (transfer path: {path_fitted.describe()})"
+    ax.set_title(title)
     ax.legend()
     if path is not None:
         fig.savefig(path, dpi=dpi)

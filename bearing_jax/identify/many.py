@@ -1,0 +1,193 @@
+"""`identify_many`: several recordings of one rig fitted together, one transfer path shared.
+
+Each recording keeps its own defect (width, d_r, and the speed where `Bounds.rpm_tolerance`
+fits it) and its own closed-form gain and noise level (`loss`); the transfer path
+(`transfer_path`) is one for all, since the recordings come from one rig. Nothing else is
+assumed: no size label.
+
+The joint vector is the recordings' defects in turn, then the path's parameters. Its residuals
+are the recordings' residuals one after another, and its Jacobian is block-sparse: recording i's
+rows depend on its own defect's columns (forward mode through its solver run, 2-3 tangents) and
+on the path's (through the filter, outside the solver: `problem._simulate_through_path`). So the
+solver is never differentiated with respect to more than one recording's 2-3 parameters, however
+many recordings and modes there are: forward mode stays the cheaper mode at any size of the joint
+vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimise`).
+
+Each recording's result carries its own loss (its residuals' sum of squares), so a recording of
+another rig, which the shared path cannot follow, shows up with a misfit warning of its own; its
+std is the joint fit's (the path's uncertainty included).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from .._precision import float64_by_default
+from ..geometry import BearingGeometry
+from ..model import ModelParameters
+from .fit import _interval_scan, _minimise, _start_losses, _starts, result
+from .loss import LossWeights
+from .options import IdentifyOptions
+from .parameters import Bounds
+from .problem import Evaluator
+from .result import Identification
+from .transfer_path import TransferPath, TransferPathFit, path_start
+from .uncertainty import laplace_std
+
+# The joint fit's path: one mode unless `options.transfer_path` says otherwise.
+DEFAULT_PATH = TransferPathFit(1)
+
+
+class JointIdentification(eqx.Module):
+    """Result of `identify_many`.
+
+    Attributes:
+        results: one `Identification` per recording, in order (its `loss` its own share).
+        path: the shared transfer path at the optimum.
+        loss: the joint loss. converged, iterations, seconds: of the joint fit.
+    """
+
+    results: list[Identification]
+    path: TransferPath
+    loss: float
+    converged: bool
+    iterations: int
+    seconds: float
+
+
+class _JointEvaluation(eqx.Module):
+    jacobian: np.ndarray
+    residuals: np.ndarray
+    parts: tuple
+
+
+class _JointEvaluator(eqx.Module):
+    """The recordings' evaluators behind the interface `fit._minimise` calls."""
+
+    evaluators: tuple[Evaluator, ...]
+    n_defect: int = eqx.field(static=True)
+    n_path: int = eqx.field(static=True)
+
+    def split(self, u) -> list[np.ndarray]:
+        u = np.asarray(u)
+        path = u[len(self.evaluators) * self.n_defect :]
+        d = self.n_defect
+        return [np.concatenate([u[i * d : (i + 1) * d], path]) for i in range(len(self.evaluators))]
+
+    def _assemble(self, parts) -> _JointEvaluation:
+        d, n = self.n_defect, len(self.evaluators)
+        blocks = []
+        for i, ev in enumerate(parts):
+            J = np.asarray(ev.jacobian)
+            block = np.zeros((J.shape[0], n * d + self.n_path))
+            block[:, i * d : (i + 1) * d] = J[:, :d]
+            block[:, n * d :] = J[:, d:]
+            blocks.append(block)
+        r = np.concatenate([np.asarray(ev.residuals) for ev in parts])
+        return _JointEvaluation(np.concatenate(blocks), r, tuple(parts))
+
+    def evaluate(self, u, reference, simulation=None):
+        simulation = simulation or (None,) * len(self.evaluators)
+        inputs = zip(self.evaluators, self.split(u), reference, simulation, strict=True)
+        out = [e.evaluate(ui, ref, sim) for e, ui, ref, sim in inputs]
+        sims, evs, losses = zip(*out, strict=True)
+        return tuple(sims), self._assemble(evs), float(sum(losses))
+
+    def reweighted(self, u, simulation, ev):
+        inputs = zip(self.evaluators, self.split(u), simulation, ev.parts, strict=True)
+        out = [e.reweighted(ui, sim, part) for e, ui, sim, part in inputs]
+        refs, evs, losses = zip(*out, strict=True)
+        return tuple(refs), self._assemble(evs), float(sum(losses))
+
+    def at_prediction(self, u):
+        out = [e.at_prediction(ui) for e, ui in zip(self.evaluators, self.split(u), strict=True)]
+        refs, evs, losses = zip(*out, strict=True)
+        return tuple(refs), self._assemble(evs), float(sum(losses))
+
+
+def shared_path_start(recordings, fs: float, n_modes: int, band_lo_hz: float) -> TransferPath:
+    """The path's start from all recordings: the PSD peaks of their concatenation, each scaled
+    to unit rms (so that every recording weighs alike)."""
+    joined = np.concatenate([(x - np.mean(x)) / np.std(x) for x in recordings])
+    return path_start(joined, fs, n_modes, band_lo_hz)
+
+
+@float64_by_default
+def identify_many(
+    recordings,
+    fs: float,
+    rpms,
+    *,
+    fault: str,
+    bearing_name: BearingGeometry | str = "6205",
+    params: ModelParameters | None = None,
+    bounds: Bounds | None = None,
+    weights: LossWeights = LossWeights(),  # noqa: B008
+    options: IdentifyOptions = IdentifyOptions(),  # noqa: B008
+) -> JointIdentification:
+    """Fit several recordings of one rig together: one transfer path shared, one defect each.
+
+    Args:
+        recordings: the recordings (1-D each, any units), of one sample rate `fs` (Hz).
+        rpms: the shaft speed of each (rev/min), or one for all.
+        fault, bearing_name, params, bounds, weights: as `identify`'s.
+        options: as `identify`'s; its `transfer_path` is the path's structure (default: one
+            mode), started from all recordings' PSD peaks unless it gives a start.
+    """
+    t_start = time.perf_counter()
+    xs = [np.asarray(x, dtype=np.float64) for x in recordings]
+    if not xs:
+        raise ValueError("identify_many needs at least one recording")
+    fs = float(fs)
+    rpms = np.broadcast_to(np.asarray(rpms, dtype=float), (len(xs),))
+    if bounds is None:
+        bounds = Bounds.for_bearing(bearing_name, fault)
+    fit = options.transfer_path or DEFAULT_PATH
+    if fit.start is None:
+        band_lo = 400.0  # `FeatureSpec.band_lo_hz`'s default: the band the features read
+        fit = TransferPathFit(fit.n_modes, shared_path_start(xs, fs, fit.n_modes, band_lo))
+    options = dataclasses.replace(options, transfer_path=fit)
+    evaluators = tuple(
+        Evaluator.create(
+            x, fs, float(rpm), fault, bearing_name, params, bounds, weights, options, None
+        )  # fmt: skip
+        for x, rpm in zip(xs, rpms, strict=True)
+    )
+    n_defect = bounds.n_params
+    joint = _JointEvaluator(evaluators, n_defect, fit.n_params)
+    # Each recording's defect starts where its own loss is lowest, the path at its start.
+    firsts = []
+    for x, rpm, ev in zip(xs, rpms, evaluators, strict=True):
+        starts = _starts(options, bounds, float(rpm))
+        scan = _interval_scan(x, fs, float(rpm), ev.problem.geometry, bounds, options)
+        starts = np.concatenate([starts, scan]) if len(scan) else starts
+        rows = ev.with_path(starts)
+        firsts.append(starts[int(np.argmin(_start_losses(ev, rows, options)))])
+    u0 = np.concatenate([*firsts, evaluators[0].path_u0])
+    u, ev, history, converged = _minimise(joint, u0, options, None)
+    J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
+    d = n_defect
+    path = evaluators[0].problem.path(jnp.asarray(joint.split(u)[0]))
+    results = []
+    for i, (e, part, rpm) in enumerate(zip(evaluators, ev.parts, rpms, strict=True)):
+        mine = list(range(i * d, (i + 1) * d))
+        # This recording's defect first, then everything else: its marginal std.
+        order = mine + [k for k in range(J.shape[1]) if k not in mine]
+        std = laplace_std(J[:, order], r, u[order], bounds)
+        loss = float(np.sum(np.asarray(part.residuals) ** 2))
+        own = u[i * d : (i + 1) * d]
+        fit_args = (e, part, own, std, bounds, float(rpm), history, converged, t_start)
+        results.append(result(*fit_args, loss=loss, path=path))
+    return JointIdentification(
+        results=results,
+        path=path,
+        loss=history[-1],
+        converged=bool(converged and np.isfinite(history[-1])),
+        iterations=len(history) - 1,
+        seconds=time.perf_counter() - t_start,
+    )
