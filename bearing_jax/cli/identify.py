@@ -7,7 +7,8 @@ a progress line per iteration on stderr), and prints a summary or, with `--json`
 `{width_mm, depth_um, width_std_mm, depth_std_um, rpm, loss, converged, iterations, seconds}`
 (and `transfer_path`, the fitted path's modes, where the model fits one). With `--same-rig`,
 every FILE is fitted together (`bearing_jax.identify.identify_many`: one transfer path shared,
-one defect each), and the JSON lists one such object per recording. Also reports on stderr the model-free entry-exit interval (`identify.interval`) as a check.
+one defect each), and the JSON lists one such object per recording. Also reports on stderr the
+model-free entry-exit interval (`identify.interval`) as a check.
 Exit codes: 0 converged, 1 the fit did not converge (the JSON still says so), 2 bad input.
 """
 

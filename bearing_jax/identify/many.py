@@ -36,7 +36,7 @@ from .options import IdentifyOptions
 from .parameters import Bounds
 from .problem import Evaluator
 from .result import Identification
-from .transfer_path import TransferPath, TransferPathFit, path_start
+from .transfer_path import TransferPath, TransferPathFit
 from .uncertainty import laplace_std
 
 # The joint fit's path: one mode unless `options.transfer_path` says otherwise.
@@ -110,11 +110,16 @@ class _JointEvaluator(eqx.Module):
         return tuple(refs), self._assemble(evs), float(sum(losses))
 
 
-def shared_path_start(recordings, fs: float, n_modes: int, band_lo_hz: float) -> TransferPath:
-    """The path's start from all recordings: the PSD peaks of their concatenation, each scaled
-    to unit rms (so that every recording weighs alike)."""
-    joined = np.concatenate([(x - np.mean(x)) / np.std(x) for x in recordings])
-    return path_start(joined, fs, n_modes, band_lo_hz)
+def shared_path_start(starts: list[TransferPath]) -> TransferPath:
+    """The path's start from each recording's own (`Evaluator.path_start`): per mode the
+    median over the recordings of its frequency, damping and gain, so that one recording of
+    another rig does not move it."""
+
+    def median(name):
+        values = np.stack([np.asarray(getattr(s, name)) for s in starts])
+        return jnp.asarray(np.median(values, axis=0))
+
+    return TransferPath(median("frequencies_hz"), median("damping_ratios"), median("gains"))
 
 
 @float64_by_default
@@ -137,7 +142,7 @@ def identify_many(
         rpms: the shaft speed of each (rev/min), or one for all.
         fault, bearing_name, params, bounds, weights: as `identify`'s.
         options: as `identify`'s; its `transfer_path` is the path's structure (default: one
-            mode), started from all recordings' PSD peaks unless it gives a start.
+            mode), started from the median of the recordings' own starts unless it gives one.
     """
     t_start = time.perf_counter()
     xs = [np.asarray(x, dtype=np.float64) for x in recordings]
@@ -148,16 +153,17 @@ def identify_many(
     if bounds is None:
         bounds = Bounds.for_bearing(bearing_name, fault)
     fit = options.transfer_path or DEFAULT_PATH
-    if fit.start is None:
-        band_lo = 400.0  # `FeatureSpec.band_lo_hz`'s default: the band the features read
-        fit = TransferPathFit(fit.n_modes, shared_path_start(xs, fs, fit.n_modes, band_lo))
     options = dataclasses.replace(options, transfer_path=fit)
-    evaluators = tuple(
+    evaluators = [
         Evaluator.create(
             x, fs, float(rpm), fault, bearing_name, params, bounds, weights, options, None
         )  # fmt: skip
         for x, rpm in zip(xs, rpms, strict=True)
-    )
+    ]
+    if fit.start is None and not fit.fixed:
+        start = shared_path_start([e.path_start() for e in evaluators])
+        evaluators = [e.with_path_start(start) for e in evaluators]
+    evaluators = tuple(evaluators)
     n_defect = bounds.n_params
     joint = _JointEvaluator(evaluators, n_defect, fit.n_params)
     # Each recording's defect starts where its own loss is lowest, the path at its start.

@@ -34,7 +34,7 @@ from .features import FITTED_FAULTS, Features, FeatureSpec, features, recording_
 from .interval import entry_exit_interval
 from .loss import LossWeights, Residuals, expected_features, residuals
 from .options import IdentifyOptions
-from .parameters import Bounds, to_physical
+from .parameters import Bounds, to_physical, to_unconstrained
 from .transfer_path import (
     PathBox,
     TransferPath,
@@ -243,6 +243,11 @@ def start_losses(starts: Array, problem: Problem, recorded: Features) -> Array:
 _recording_features = eqx.filter_jit(recording_features)
 
 
+@eqx.filter_jit
+def _housing_signal(u: Array, problem: Problem) -> Array:
+    return problem.housing_signal(u)
+
+
 def canonical_step_rpm(rpm: float, fs: float, step_deg: float) -> float:
     """A speed (rpm) giving the same solver sub-step count as `rpm`, rounded to a grid, so
     that nearby speeds share one compiled simulation (the count is what sets shapes)."""
@@ -319,7 +324,29 @@ class Evaluator(eqx.Module):
         recorded = _recording_features(
             samples, fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
         )
+        fit = options.transfer_path
+        if fit is not None and fit.start is None and not fit.fixed:
+            # The path's start against the model's own housing spectrum at the default start.
+            w0, d0 = options.start
+            u0 = to_unconstrained(w0, d0, bounds, rpm, rpm)
+            housing = np.asarray(_housing_signal(jnp.concatenate([u0, path_u0]), problem))
+            start = path_start(x, fs, fit.n_modes, spec.band_lo_hz, housing[problem.n_settle :])
+            box = PathBox.around(start, fs)
+            problem = eqx.tree_at(lambda q: q.path_box, problem, box)
+            path_u0 = np.asarray(path_to_unconstrained(start, box))
         return cls(problem, recorded, path_u0)
+
+    def with_path_start(self, start: TransferPath) -> Evaluator:
+        """This evaluator with its fitted path started at `start` (its box around it)."""
+        box = PathBox.around(start, self.problem.fs)
+        problem = eqx.tree_at(lambda q: q.path_box, self.problem, box)
+        return Evaluator(problem, self.recorded, np.asarray(path_to_unconstrained(start, box)))
+
+    def path_start(self) -> TransferPath | None:
+        """The fitted path's start (None without one)."""
+        return self.problem.path(
+            jnp.asarray(self.with_path(np.zeros(self.problem.bounds.n_params))[0])
+        )
 
     def with_path(self, rows: np.ndarray) -> np.ndarray:
         """Rows of defect parameters (unconstrained) with the path's start appended."""

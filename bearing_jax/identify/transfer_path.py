@@ -179,16 +179,25 @@ def path_to_unconstrained(path: TransferPath, box: PathBox) -> Array:
     return jnp.concatenate(parts)
 
 
-def path_start(x: np.ndarray, fs: float, n_modes: int, band_lo_hz: float) -> TransferPath:
-    """A start read from recording `x`: its Welch PSD's `n_modes` most prominent peaks between
-    `band_lo_hz` and 0.45 fs (the band the features read), each mode's damping ratio from its
-    peak's half-power width, its gain (relative to the first) from the peak heights.
+def path_start(
+    x: np.ndarray, fs: float, n_modes: int, band_lo_hz: float, housing: np.ndarray | None = None
+) -> TransferPath:
+    """A start read from recording `x`: the `n_modes` most prominent peaks between `band_lo_hz`
+    and 0.45 fs (the band the features read) of its Welch PSD over the simulated `housing`
+    signal's (the path's |H|^2 up to a gain; None: over a flat spectrum), each mode's damping
+    ratio from its peak's half-power width, its gain (relative to the first) from the peaks.
 
-    A resonance raises the PSD by 1 / (2 z)^2 at its peak, so a mode of gain g and damping z
-    stands g^2 / (2 z)^2 above the housing's spectrum; the housing's spectrum is taken as flat
-    across the band. Fewer peaks than modes: the rest spread log-evenly across the band."""
+    Dividing by the model's own housing spectrum keeps the housing's modes, which the
+    simulation already has, from being taken for the path's. A resonance raises the PSD by
+    1 / (2 z)^2 at its peak, so a mode of gain g and damping z stands g^2 / (2 z)^2 above the
+    housing's spectrum. Fewer peaks than modes: the rest spread log-evenly across the band."""
     x = np.asarray(x, dtype=float)
-    f, p = scipy.signal.welch(x - x.mean(), fs, nperseg=min(PSD_SEGMENT, x.size))
+    n_seg = min(PSD_SEGMENT, x.size, x.size if housing is None else np.size(housing))
+    f, p = scipy.signal.welch(x - x.mean(), fs, nperseg=n_seg)
+    if housing is not None:
+        h = np.asarray(housing, dtype=float)
+        _, ph = scipy.signal.welch(h - h.mean(), fs, nperseg=n_seg)
+        p = p / np.maximum(ph, 1e-300 + 1e-12 * ph.max())
     hi_hz = BAND_HI_FRACTION * fs
     keep = (f >= band_lo_hz) & (f <= hi_hz)
     f, p = f[keep], p[keep]
