@@ -14,10 +14,9 @@ six model variants (`bearing_jax.identify.FitModel`):
   resonator's acceleration;
 - `ball+res+interval`: `ball+res` with the interval prior (`IdentifyOptions.interval_prior`):
   where the record resolves an entry-exit interval, the model-free width it implies enters the
-  loss;
+  loss. This is `FitModel.cwru()`, what `bearing-jax identify` fits a CWRU record with;
 - `ball+path+interval`: the ball profile, a one-mode transfer path fitted from the record
-  itself (no rig's resonance built in) and the interval prior. This is `FitModel.rig()`, what
-  `bearing-jax identify` fits a CWRU record with.
+  itself (no rig's resonance built in) and the interval prior: `FitModel.rig()`.
 
 The model-free interval width of every record is tabulated too. `ball+res` is the variant chosen
 beforehand as the principled one: the EDM pits are 0.28 mm deep, far deeper than a 7.94 mm ball
@@ -63,17 +62,16 @@ CWRU_DIR = ROOT / ".." / "shared" / "data" / "cwru"
 RECORDS = {"inner": (105, 106, 107, 108, 109, 209), "outer": (130, 131, 132, 133, 135, 234)}
 QUICK_RECORDS = (130, 209)
 INCH = 25.4e-3  # m
-RIG = FitModel.rig()
-# The CWRU drive end's fault resonance, 3-4 kHz in analyses of its records (docs/model.md):
-# `Resonator()`'s default, for the variants with a resonator inside the ODE.
-CWRU_RESONATOR = bj.ModelParameters(resonator=bj.Resonator())
+# The CWRU drive end's fault resonance, 3-4 kHz in analyses of its records (docs/model.md),
+# for the variants with a resonator inside the ODE: `FitModel.cwru()`'s.
+CWRU_RESONATOR = FitModel.cwru().params
 CONFIGS = {
     "flat": FitModel.simulator(),
     "ball": FitModel(profile="ball"),
     "flat+res": FitModel(params=CWRU_RESONATOR),
     "ball+res": FitModel(profile="ball", params=CWRU_RESONATOR),
-    "ball+res+interval": FitModel("ball", CWRU_RESONATOR, True),
-    "ball+path+interval": RIG,
+    "ball+res+interval": FitModel.cwru(),
+    "ball+path+interval": FitModel.rig(),
 }
 PRINCIPLED = "ball+res"
 GROUPS = ("bands", "raw_lines", "envelope_lines")

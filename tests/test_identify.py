@@ -166,21 +166,27 @@ def test_fit_methods_by_name_and_levenberg_marquardt_damping():
 
 def test_fit_models_the_cli_names():
     # The rig model: ball profile, a fitted one-mode transfer path (no rig's resonance), the
-    # interval prior; the simulator model: the paper's flat defect and nothing else.
-    rig, simulator = FIT_MODELS["rig"], FIT_MODELS["simulator"]
+    # interval prior; the CWRU model: the same with the CWRU drive end's 3.5 kHz resonator in
+    # place of the path; the simulator model: the paper's flat defect and nothing else.
+    rig, cwru, simulator = FIT_MODELS["rig"], FIT_MODELS["cwru"], FIT_MODELS["simulator"]
     assert (rig.profile, rig.interval_prior) == ("ball", True)
     assert rig.params is None and rig.path.n_modes == 1 and not rig.path.fixed
+    assert (cwru.profile, cwru.interval_prior, cwru.path) == ("ball", True, None)
+    assert float(cwru.resonator.frequency_hz) == 3500.0
     assert simulator == FitModel() and simulator.resonator is None and simulator.path is None
     options = rig.options(n_starts=2, max_iterations=4)
     assert (options.profile, options.interval_prior, options.n_starts) == ("ball", True, 2)
     assert rig.options(profile="flat").profile == "flat"
-    assert choose_fit_model("auto", catalog_record=True) == ("rig", rig)
+    assert choose_fit_model("auto", catalog_record=True) == ("cwru", cwru)
     assert choose_fit_model("auto", catalog_record=False) == ("simulator", simulator)
     assert choose_fit_model("rig", catalog_record=False) == ("rig", rig)
     with pytest.raises(ValueError, match="model"):
         choose_fit_model("paper", catalog_record=False)
     assert rig.description() == (
         "ball profile, 1-mode transfer path fitted, entry-exit interval prior"
+    )
+    assert cwru.description() == (
+        "ball profile, 3.5 kHz housing resonator, entry-exit interval prior"
     )
 
 
@@ -400,8 +406,8 @@ def test_cli_identify_fits_a_recording(tmp_path, capsys, recording):
 
 
 def test_cli_identify_sizes_real_cwru_inner_race_records_in_order(cwru_dir, capsys):
-    # A CWRU catalog record is fitted with the rig model (ball profile, fitted transfer path,
-    # entry-exit interval prior). The fit says that the model misses the rig's
+    # A CWRU catalog record is fitted with the CWRU model (ball profile, 3.5 kHz resonator,
+    # entry-exit interval prior). The fit converges, and says that the model misses the rig's
     # spectra (a loss in the thousands); the width of 209 (0.021" = 0.533 mm), whose interval
     # 12 kHz resolves, lands near the nominal size; 105 (0.007" = 0.178 mm, unresolved at
     # 12 kHz, so the rig's transfer path decides the width) comes out too wide, but below 209.
@@ -410,9 +416,7 @@ def test_cli_identify_sizes_real_cwru_inner_race_records_in_order(cwru_dir, caps
         code = main(["identify", str(cwru_dir / f"{record}.mat"), "--fault", "inner", "--json"])
         out, err = capsys.readouterr()
         fit = json.loads(out)
-        # The transfer path's mode moves slowly along a flat valley: 209 ends its 25
-        # iterations a step short of the stopping rule (exit 1), its width within 30 %.
-        assert code in (0, 1) and fit["iterations"] > 0 and "rig model" in err
+        assert code == 0 and fit["converged"] is True and "cwru model" in err
         assert fit["loss"] > 10 and "does not reproduce" in err
         assert np.isfinite(fit["width_std_mm"]) and fit["width_std_mm"] > 0
         widths[record] = fit["width_mm"]

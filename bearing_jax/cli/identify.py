@@ -30,8 +30,9 @@ DESCRIPTION = (
 MODEL_HELP = (
     "simulator: the paper's flat defect, as `bearing-jax simulate` makes recordings; rig: for a"
     " real test rig, the ball's effective drop, a one-mode transfer path fitted from the"
-    " recording's own spectrum and the model-free entry-exit interval as one residual; default"
-    " auto: rig for a CWRU catalog record, simulator otherwise"
+    " recording's own spectrum and the model-free entry-exit interval as one residual; cwru: the"
+    " same with the CWRU drive end's 3.5 kHz resonance in place of the fitted path; default"
+    " auto: cwru for a CWRU catalog record, simulator otherwise"
 )
 # The diagnosis contradicts the fault asked for from this confidence on.
 CONTRADICTING_CONFIDENCE = 0.5
@@ -264,8 +265,11 @@ def _run_same_rig(args: argparse.Namespace) -> int:
             "--same-rig needs one sample rate and one bearing across the recordings, got"
             f" {', '.join(f'{r:g} Hz' for r in sorted(rates))}"
         )
-    catalog_record = all("fault" in rec.info for rec, _, _ in loaded)
-    name, model = choose_fit_model(args.model, catalog_record=catalog_record)
+    # What the recordings share is the rig's transfer path: "auto" is the rig model, which
+    # fits one.
+    name, model = choose_fit_model(
+        "rig" if args.model == "auto" else args.model, catalog_record=False
+    )
     settings = {"n_starts": args.starts, "max_iterations": args.max_iterations}
     settings["transfer_path"] = model.path or DEFAULT_PATH
     if args.profile is not None:

@@ -1,4 +1,4 @@
-"""`FitModel`: the model `identify` fits a recording with, and its two presets.
+"""`FitModel`: the model `identify` fits a recording with, and its three presets.
 
 `FitModel.simulator()` is the paper's model, flat defect and no transfer path: the model
 `bearing-jax simulate` makes recordings with, right for those. `FitModel.rig()` is for a real
@@ -7,6 +7,10 @@ ball sees its effective drop, `defects.ball_drop`), a transfer path from the hou
 sensor fitted with the defect (`transfer_path`: one mode, started from the recording's own PSD
 peak, so no rig's resonance is built in), and the model-free entry-exit interval as one residual
 where the sample rate resolves it (`IdentifyOptions.interval_prior`) (docs/identification.md).
+`FitModel.cwru()` is the rig model of one laboratory, the CWRU drive end: its fault resonance
+as a housing resonator inside the ODE, which sizes the CWRU records better than the fitted path
+does (measured, docs/identification.md); `bearing-jax identify` fits a CWRU catalog record with
+it.
 """
 
 from __future__ import annotations
@@ -20,6 +24,9 @@ from .transfer_path import TransferPathFit
 # The rig model's transfer path: one mode (the dominant structural resonance in the band the
 # features read; more modes are `TransferPathFit(n_modes=...)`).
 RIG_PATH_MODES = 1
+# The CWRU drive end's fault resonance (Hz): 3-4 kHz in analyses of its records
+# (docs/model.md). A constant of that one rig, used only by its own preset, `FitModel.cwru()`.
+CWRU_RESONANCE_HZ = 3500.0
 
 
 class FitModel(eqx.Module):
@@ -53,6 +60,15 @@ class FitModel(eqx.Module):
         path = TransferPathFit(RIG_PATH_MODES) if path is None else path
         return cls("ball", None, True, path)
 
+    @classmethod
+    def cwru(cls) -> FitModel:
+        """The CWRU drive end: the ball profile, a housing resonator inside the ODE at
+        `CWRU_RESONANCE_HZ` and the interval prior; the variant `identify/cwru_sizes.py`
+        measures best on the CWRU records (a fitted path, `rig()`, sizes them worse there:
+        docs/identification.md)."""
+        resonator = Resonator(frequency_hz=CWRU_RESONANCE_HZ)
+        return cls("ball", ModelParameters(resonator=resonator), True)
+
     @property
     def resonator(self) -> Resonator | None:
         return None if self.params is None else self.params.resonator
@@ -84,15 +100,15 @@ class FitModel(eqx.Module):
         return ", ".join(parts)
 
 
-FIT_MODELS = {"simulator": FitModel.simulator(), "rig": FitModel.rig()}
+FIT_MODELS = {"simulator": FitModel.simulator(), "rig": FitModel.rig(), "cwru": FitModel.cwru()}
 """The preset models by the names the CLI's `--model` takes."""
 
 
 def choose_fit_model(name: str, *, catalog_record: bool) -> tuple[str, FitModel]:
-    """The preset `name`, or for "auto" the rig model for a CWRU catalog record (a recording
-    of a real rig) and the simulator model otherwise; returns the name chosen and the model."""
+    """The preset `name`, or for "auto" the CWRU model for a CWRU catalog record and the
+    simulator model otherwise; returns the name chosen and the model."""
     if name == "auto":
-        name = "rig" if catalog_record else "simulator"
+        name = "cwru" if catalog_record else "simulator"
     if name not in FIT_MODELS:
         raise ValueError(f"model must be auto or one of {', '.join(FIT_MODELS)}, got {name!r}")
     return name, FIT_MODELS[name]
