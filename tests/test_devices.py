@@ -1,6 +1,7 @@
 """Every core by default: the command line gives JAX one CPU device per core unless the user's
-XLA_FLAGS name a count, and a batched `simulate` split over two forced host devices equals the
-one-device run (the sweep's two-device run is tests/test_sweep.py's)."""
+XLA_FLAGS name a count, and a batched `simulate` and identify's multi-start losses split over two
+forced host devices equal the one-device run (the sweep's two-device run is
+tests/test_sweep.py's)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,23 @@ REPO = Path(__file__).resolve().parents[1]
 WIDTHS = [0.2e-3, 0.3e-3, 0.4e-3]  # m; three configurations: two devices need one row of padding
 RPMS = [1730.0, 1750.0, 1797.0]
 RUN = dict(duration=0.005, fs=12_000.0, settle=0.002)
+# identify's start losses of a tiny outer-race problem, at three starts (two devices: one row of
+# padding); the same code runs in this process and in the two-device one.
+START_LOSSES = """
+import numpy as np
+import bearing_jax as bj
+from bearing_jax.identify import IdentifyOptions, LossWeights
+from bearing_jax.identify.parameters import Bounds
+from bearing_jax.identify.problem import Evaluator, start_losses
+x = np.asarray(bj.simulate(bj.OuterRaceDefect(0.4e-3, 3e-6), rpm=1750.0, duration=0.3,
+                           fs=12_000.0).signal)
+options = IdentifyOptions(sim_duration=0.05, settle=0.02, step_deg=0.02)
+evaluator = Evaluator.create(x, 12_000.0, 1750.0, "outer", "6205", None, Bounds(), LossWeights(),
+                             options, None)
+starts = np.array([[0.0, 0.0], [0.5, -0.5], [-0.3, 0.2]])
+losses = evaluator.start_losses(starts)
+split = start_losses(starts, evaluator.problem, evaluator.recorded).sharding.device_set
+"""
 
 
 def _python(script: str, xla_flags: str | None) -> list[str]:
@@ -68,8 +86,9 @@ def test_command_line_starts_jax_with_a_device_per_core():
 
 
 def test_user_device_count_is_kept_and_two_devices_equal_one(tmp_path):
-    # With the user's own count (2), the command line keeps it, and a batched simulate runs on
-    # both devices with the one-device numbers, the odd batch padded and the padding dropped.
+    # With the user's own count (2), the command line keeps it, and a batched simulate and
+    # identify's start losses run on both devices with the one-device numbers, the odd batch
+    # padded and the padding dropped.
     one = bj.simulate(bj.OuterRaceDefect(np.asarray(WIDTHS), 3e-6), rpm=np.asarray(RPMS), **RUN)
     assert len(one.signal.sharding.device_set) == 1
     out = tmp_path / "two.npz"
@@ -84,12 +103,19 @@ def test_user_device_count_is_kept_and_two_devices_equal_one(tmp_path):
         assert jax.device_count() == 2, jax.devices()
         sim = bj.simulate(bj.OuterRaceDefect(np.asarray({WIDTHS}), 3e-6),
                           rpm=np.asarray({RPMS}), **{RUN!r})
-        np.savez({str(out)!r}, signal=sim.signal, outer=sim.outer_displacement, rpm=sim.rpm)
-        print(len(sim.signal.sharding.device_set))
+        jax.config.update("jax_enable_x64", True)
+        namespace = {{}}
+        exec({START_LOSSES!r}, namespace)
+        np.savez({str(out)!r}, signal=sim.signal, outer=sim.outer_displacement, rpm=sim.rpm,
+                 losses=namespace["losses"])
+        print(len(namespace["split"]), len(sim.signal.sharding.device_set))
         """
     lines = _python(script, f"{DEVICE_COUNT_FLAG}=2")
-    assert lines[-1] == "2"  # the result was computed over both devices
+    assert lines[-1] == "2 2"  # the results were computed over both devices
+    namespace = {}
+    exec(START_LOSSES, namespace)
     with np.load(out) as two:
         np.testing.assert_allclose(two["signal"], one.signal, rtol=1e-12, atol=0)
         np.testing.assert_allclose(two["outer"], one.outer_displacement, rtol=1e-12, atol=0)
         np.testing.assert_array_equal(two["rpm"], one.rpm)
+        np.testing.assert_allclose(two["losses"], namespace["losses"], rtol=1e-12, atol=0)

@@ -27,6 +27,7 @@ from jax import Array
 
 from ..antialias import DEFAULT_OVERSAMPLE
 from ..defects import defect_type
+from ..devices import shard_over_devices
 from ..geometry import BearingGeometry, bearing
 from ..model import ModelParameters
 from ..simulate import simulate, solver_step
@@ -231,13 +232,19 @@ def evaluate(
 @eqx.filter_jit
 def start_losses(starts: Array, problem: Problem, recorded: Features) -> Array:
     """The loss at each row of `starts` (errors at the recorded values): one vmapped batch of
-    simulations."""
+    simulations, split over the devices (every core where the host has one device per core:
+    `bearing_jax.devices`)."""
 
-    def loss(u):
-        sim = problem.simulated_features(u)
-        return jnp.sum(problem.residuals(u, sim, recorded, recorded)[0] ** 2)
+    def losses(rows, shared):
+        problem, recorded = shared
 
-    return jax.vmap(loss)(starts)
+        def loss(u):
+            sim = problem.simulated_features(u)
+            return jnp.sum(problem.residuals(u, sim, recorded, recorded)[0] ** 2)
+
+        return jax.vmap(loss)(rows)
+
+    return shard_over_devices(losses, starts, (problem, recorded))
 
 
 _recording_features = eqx.filter_jit(recording_features)
