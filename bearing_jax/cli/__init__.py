@@ -17,6 +17,7 @@ from collections.abc import Sequence
 
 import jax
 
+from ..compile_cache import use_compilation_cache
 from ..devices import use_every_core
 from . import demo, diagnose, frequencies, identify, simulate, sweep
 from ._common import EXIT_USAGE, PROG, option_names, run_guarded
@@ -82,11 +83,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     Without `argv` this is the process's command (the `bearing-jax` script, `python -m
     bearing_jax.cli`): before JAX starts, it gives JAX one CPU device per core
     (`bearing_jax.devices.use_every_core`, unless `XLA_FLAGS` names a device count), so that
-    sweeps and batches run on every core. Called with `argv` from Python, it leaves the
-    process's settings alone.
+    sweeps and batches run on every core, and it keeps compiled programs on disk between runs
+    (`bearing_jax.compile_cache.use_compilation_cache`, unless `JAX_COMPILATION_CACHE_DIR` is
+    set), so that a second run of the same shapes skips most of its compilation. Called with
+    `argv` from Python, it leaves the process's settings alone.
     """
     if argv is None:
         use_every_core()
+        use_compilation_cache()
     parser = build_parser()
     argv = _values_joined(list(sys.argv[1:] if argv is None else argv), parser)
     try:
