@@ -1,6 +1,6 @@
 """Every core by default: the command line gives JAX one CPU device per core unless the user's
-XLA_FLAGS name a count, and a batched `simulate` and identify's multi-start losses split over two
-forced host devices equal the one-device run (the sweep's two-device run is
+XLA_FLAGS name a count, and a batched `simulate`, identify's multi-start losses and a joint fit's
+evaluation split over two forced host devices equal the one-device run (the sweep's two-device run is
 tests/test_sweep.py's)."""
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ WIDTHS = [0.2e-3, 0.3e-3, 0.4e-3]  # m; three configurations: two devices need o
 RPMS = [1730.0, 1750.0, 1797.0]
 RUN = dict(duration=0.005, fs=12_000.0, settle=0.002)
 # identify's start losses of a tiny outer-race problem, at three starts (two devices: one row of
-# padding); the same code runs in this process and in the two-device one.
+# padding), and a joint evaluation of two recordings; the same code runs in this process and in
+# the two-device one.
 START_LOSSES = """
 import numpy as np
 import bearing_jax as bj
@@ -37,6 +38,11 @@ evaluator = Evaluator.create(x, 12_000.0, 1750.0, "outer", "6205", None, Bounds(
 starts = np.array([[0.0, 0.0], [0.5, -0.5], [-0.3, 0.2]])
 losses = evaluator.start_losses(starts)
 split = start_losses(starts, evaluator.problem, evaluator.recorded).sharding.device_set
+# Two recordings fitted together (identify_many's evaluation): one solver run per device.
+from bearing_jax.identify.many import _JointEvaluator
+joint = _JointEvaluator((evaluator, evaluator), 2, 0)
+sims, joint_ev, _ = joint.evaluate(np.array([0.1, -0.2, 0.3, 0.1]), (evaluator.recorded,) * 2)
+joint_devices = {d for sim in sims for d in sim.features.bands.devices()}
 """
 
 
@@ -86,9 +92,9 @@ def test_command_line_starts_jax_with_a_device_per_core():
 
 
 def test_user_device_count_is_kept_and_two_devices_equal_one(tmp_path):
-    # With the user's own count (2), the command line keeps it, and a batched simulate and
-    # identify's start losses run on both devices with the one-device numbers, the odd batch
-    # padded and the padding dropped.
+    # With the user's own count (2), the command line keeps it, and a batched simulate,
+    # identify's start losses and a joint fit's two solver runs use both devices with the
+    # one-device numbers, the odd batch padded and the padding dropped.
     one = bj.simulate(bj.OuterRaceDefect(np.asarray(WIDTHS), 3e-6), rpm=np.asarray(RPMS), **RUN)
     assert len(one.signal.sharding.device_set) == 1
     out = tmp_path / "two.npz"
@@ -107,11 +113,13 @@ def test_user_device_count_is_kept_and_two_devices_equal_one(tmp_path):
         namespace = {{}}
         exec({START_LOSSES!r}, namespace)
         np.savez({str(out)!r}, signal=sim.signal, outer=sim.outer_displacement, rpm=sim.rpm,
-                 losses=namespace["losses"])
-        print(len(namespace["split"]), len(sim.signal.sharding.device_set))
+                 losses=namespace["losses"], joint_r=namespace["joint_ev"].residuals,
+                 joint_j=namespace["joint_ev"].jacobian)
+        print(len(namespace["split"]), len(sim.signal.sharding.device_set),
+              len(namespace["joint_devices"]))
         """
     lines = _python(script, f"{DEVICE_COUNT_FLAG}=2")
-    assert lines[-1] == "2 2"  # the results were computed over both devices
+    assert lines[-1] == "2 2 2"  # the results were computed over both devices
     namespace = {}
     exec(START_LOSSES, namespace)
     with np.load(out) as two:
@@ -119,3 +127,6 @@ def test_user_device_count_is_kept_and_two_devices_equal_one(tmp_path):
         np.testing.assert_allclose(two["outer"], one.outer_displacement, rtol=1e-12, atol=0)
         np.testing.assert_array_equal(two["rpm"], one.rpm)
         np.testing.assert_allclose(two["losses"], namespace["losses"], rtol=1e-12, atol=0)
+        joint = namespace["joint_ev"]
+        np.testing.assert_allclose(two["joint_r"], joint.residuals, rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(two["joint_j"], joint.jacobian, rtol=1e-10, atol=1e-300)

@@ -24,6 +24,7 @@ import dataclasses
 import time
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -91,8 +92,15 @@ class _JointEvaluator(eqx.Module):
         r = np.concatenate([np.asarray(ev.residuals) for ev in parts])
         return _JointEvaluation(np.concatenate(blocks), r, tuple(parts))
 
+    def simulate(self, u) -> tuple:
+        """Every recording's solver run at u, recording i on device i mod the device count:
+        dispatched together, so they run side by side, one per core."""
+        devices = jax.devices()
+        parts = enumerate(zip(self.evaluators, self.split(u), strict=True))
+        return tuple(e.simulate(ui, devices[i % len(devices)]) for i, (e, ui) in parts)
+
     def evaluate(self, u, reference, simulation=None):
-        simulation = simulation or (None,) * len(self.evaluators)
+        simulation = simulation or self.simulate(u)
         inputs = zip(self.evaluators, self.split(u), reference, simulation, strict=True)
         out = [e.evaluate(ui, ref, sim) for e, ui, ref, sim in inputs]
         sims, evs, losses = zip(*out, strict=True)
@@ -105,9 +113,9 @@ class _JointEvaluator(eqx.Module):
         return tuple(refs), self._assemble(evs), float(sum(losses))
 
     def at_prediction(self, u):
-        out = [e.at_prediction(ui) for e, ui in zip(self.evaluators, self.split(u), strict=True)]
-        refs, evs, losses = zip(*out, strict=True)
-        return tuple(refs), self._assemble(evs), float(sum(losses))
+        recorded = tuple(e.recorded for e in self.evaluators)
+        simulation, ev, _ = self.evaluate(u, recorded)
+        return self.reweighted(u, simulation, ev)
 
 
 def shared_path_start(starts: list[TransferPath]) -> TransferPath:

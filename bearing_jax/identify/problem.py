@@ -361,14 +361,21 @@ class Evaluator(eqx.Module):
         tail = np.broadcast_to(self.path_u0, (rows.shape[0], self.path_u0.size))
         return np.concatenate([rows, tail], axis=1)
 
+    def simulate(self, u, device: jax.Device | None = None) -> Simulation:
+        """The solver run at u (`simulate_features`), on `device` (default: JAX's default).
+        JAX dispatches it and returns at once, so runs placed on different devices (one per
+        core, `bearing_jax.devices`) compute side by side until their results are read."""
+        u = jnp.asarray(u) if device is None else jax.device_put(jnp.asarray(u), device)
+        return simulate_features(u, self.problem)
+
     def evaluate(
         self, u, reference: Features, simulation: Simulation | None = None
     ) -> tuple[Simulation, Evaluation, float]:
         """The evaluation at u with the noise errors at `reference` (a new solver run unless
         `simulation`, at u, is given), and its loss (inf where not finite)."""
-        u = jnp.asarray(u)
         if simulation is None:
-            simulation = simulate_features(u, self.problem)
+            simulation = self.simulate(u)
+        u = jnp.asarray(u)
         ev = evaluate(u, simulation, self.problem, self.recorded, reference)
         loss = float(jnp.sum(ev.residuals**2))
         return simulation, ev, loss if math.isfinite(loss) else math.inf
