@@ -26,7 +26,7 @@ accelerometer sees the impacts through a structural resonance near 3-4 kHz
 
     .venv/bin/python identify/cwru_sizes.py --out /tmp/cw --readme
     .venv/bin/python identify/cwru_sizes.py --config ball+res --records 130 234
-    .venv/bin/python identify/cwru_sizes.py --quick --out /tmp/cw      # two records, smoke test
+    .venv/bin/python identify/cwru_sizes.py --quick --out /tmp/cw      # one record, smoke test
 
 Writes `cwru_sizes.md` and `cwru_sizes.json` in `--out` (with `--readme` also the section of
 that name in identify/README.md); progress on stderr. Exits 0 with a message, writing nothing,
@@ -60,7 +60,7 @@ from bearing_jax.identify.interval import entry_exit_interval
 ROOT = Path(__file__).resolve().parents[1]
 CWRU_DIR = ROOT / ".." / "shared" / "data" / "cwru"
 RECORDS = {"inner": (105, 106, 107, 108, 109, 209), "outer": (130, 131, 132, 133, 135, 234)}
-QUICK_RECORDS = (130, 209)
+QUICK_RECORDS = (130,)  # the 0.007" outer race at 12 kHz: notebook 03 fits it alike
 INCH = 25.4e-3  # m
 # The CWRU drive end's fault resonance, 3-4 kHz in analyses of its records (docs/model.md),
 # for the variants with a resonator inside the ODE: `FitModel.cwru()`'s.

@@ -64,13 +64,12 @@ def test_cwru_sizes_quick(tmp_path):
     data = json.loads((tmp_path / "cwru_sizes.json").read_text())
     assert "| record | fault |" in md
     records = {r["record"] for r in data["results"]}
-    assert records and records <= {130, 209}
+    assert records == {130}
     for r in data["results"]:
         assert "error" not in r, r.get("error")
         assert r["width_est"] > 0 and r["nominal_width"] > 0
         assert r["rpm"] == pytest.approx(r["rpm_file"], rel=0.05)  # the diagnosis' speed
-    if records == {130, 209}:  # one of each fault: no 0.007 / 0.021 pair of the same fault
-        assert data["order_checks"] == []
+    assert data["order_checks"] == []  # one record: no 0.007 / 0.021 pair to order
 
 
 def test_cwru_sizes_skips_without_data(tmp_path):
