@@ -11,7 +11,10 @@ rows depend on its own defect's columns (forward mode through its solver run, 2-
 on the path's (through the filter, outside the solver: `problem._simulate_through_path`). So the
 solver is never differentiated with respect to more than one recording's 2-3 parameters, however
 many recordings and modes there are: forward mode stays the cheaper mode at any size of the joint
-vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimise`).
+vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimise`). The
+recordings' solver runs of one evaluation are dispatched together, recording i on device i
+modulo the device count, so with one host device per core (`bearing_jax.devices`) they run side
+by side.
 
 Each recording's result carries its own loss (its residuals' sum of squares), so a recording of
 another rig, which the shared path cannot follow, shows up with a misfit warning of its own; its
