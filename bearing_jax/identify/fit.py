@@ -48,9 +48,16 @@ from .interval import BAND_HI_FRACTION, DEFAULT_MAX_WIDTH, interval_candidates, 
 from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
-from .problem import Evaluator
+from .problem import Evaluator, _recording_features, simulate_features
 from .result import Identification
-from .uncertainty import at_bound, laplace_std
+from .uncertainty import (
+    BootstrapStd,
+    at_bound,
+    bootstrap_std,
+    laplace_std,
+    model_recording,
+    noise_draws,
+)
 
 # Extra start k of n sits at (k + 1/2) / n of the box's log width range and at k START_GOLDEN
 # mod 1 of its log depth range (a golden-ratio sequence: any number of starts spreads evenly),
@@ -126,9 +133,15 @@ def identify(
     u, ev, history, converged = _minimise(evaluator, u, options, progress)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     own = np.asarray(u)[: bounds.n_params]
-    std = laplace_std(J, r, u, bounds)
+    std = laplace = laplace_std(J, r, u, bounds)
+    if isinstance(options.std, BootstrapStd):
+        landings = bootstrap_landings([evaluator], [u], [np.size(signal)], options)
+        std = bootstrap_std(landings, np.asarray(u), bounds, laplace)
     path = evaluator.problem.path(jnp.asarray(u))
-    return result(evaluator, ev, own, std, bounds, rpm, history, converged, t_start, path=path)
+    return result(
+        evaluator, ev, own, std, bounds, rpm, history, converged, t_start, path=path,
+        laplace=laplace, std_method=options.std.name,
+    )  # fmt: skip
 
 
 def result(
@@ -144,6 +157,8 @@ def result(
     *,
     loss=None,
     path=None,
+    laplace=None,
+    std_method="laplace",
 ) -> Identification:
     """The `Identification` of one recording's fit: its defect's unconstrained values `own`,
     their (width, depth) std, its evaluation `ev` at the optimum; `loss` its own (default: the
@@ -166,6 +181,8 @@ def result(
         simulated=ev.simulated,
         at_bound=at_bound(own),
         path=path,
+        laplace_std=tuple(std) if laplace is None else tuple(laplace),
+        std_method=std_method,
     )
 
 
@@ -237,6 +254,45 @@ def linearised_estimate(
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     step = np.linalg.lstsq(J, -r, rcond=None)[0]
     return to_physical(jnp.asarray(np.asarray(u) + step), bounds, rpm)
+
+
+def bootstrap_landings(evaluators, us, lengths, options: IdentifyOptions, assemble=None):
+    """Where one Gauss-Newton step from the estimate lands for each of `method.draws` noise
+    draws of every recording at once (rows: draws; columns: the fitted vector).
+
+    `evaluators[i]` is recording i's (`problem.Evaluator`) at its fitted vector `us[i]`, its
+    recording `lengths[i]` samples long; `assemble` joins the recordings' evaluations into the
+    fitted vector's Jacobian, residuals and value (None: one recording's own); the draws are
+    `options.std`'s (`BootstrapStd`).
+    """
+    method = options.std
+    if assemble is None:
+        (u_one,) = us
+
+        def assemble(parts):
+            return np.asarray(parts[0].jacobian), np.asarray(parts[0].residuals), np.asarray(u_one)
+
+    draws = []
+    for e, u, n in zip(evaluators, us, lengths, strict=True):
+        q, u = e.problem, jnp.asarray(u)
+        simulation = simulate_features(u, q)
+        _, ev, _ = e.at_prediction(u)
+        clean = model_recording(u, q, int(n))
+        xs = noise_draws(clean, ev.gain, ev.noise, q.fs, method.draws, method.seed)
+        setting = (q.fs, q.rpm, q.geometry, q.spec, q.n_samples, options.coherent_raw_lines)
+        read = [_recording_features(jnp.asarray(x), *setting) for x in xs]
+        draws.append((e, u, simulation, read))
+    landings = []
+    for k in range(method.draws):
+        parts = []
+        for e, u, simulation, read in draws:
+            drawn = Evaluator(e.problem, read[k], e.path_u0)
+            _, first, _ = drawn.evaluate(u, read[k], simulation)
+            parts.append(drawn.reweighted(u, simulation, first)[1])
+        J, r, u0 = assemble(parts)
+        step = np.linalg.lstsq(J, -r, rcond=None)[0] if np.all(np.isfinite(J)) else np.nan * u0
+        landings.append(u0 + step)
+    return np.asarray(landings)
 
 
 def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:

@@ -15,7 +15,9 @@ vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimi
 
 Each recording's result carries its own loss (its residuals' sum of squares), so a recording of
 another rig, which the shared path cannot follow, shows up with a misfit warning of its own; its
-std is the joint fit's (the path's uncertainty included).
+std is the joint fit's (the path's uncertainty included): with `BootstrapStd` every recording
+gets its noise draws at once and each draw is read by one joint Gauss-Newton step, so the shared
+path's scatter enters every recording's std.
 """
 
 from __future__ import annotations
@@ -30,14 +32,14 @@ import numpy as np
 from .._precision import float64_by_default
 from ..geometry import BearingGeometry
 from ..model import ModelParameters
-from .fit import _interval_scan, _minimise, _start_losses, _starts, result
+from .fit import _interval_scan, _minimise, _start_losses, _starts, bootstrap_landings, result
 from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds
 from .problem import Evaluator
 from .result import Identification
 from .transfer_path import TransferPath, TransferPathFit
-from .uncertainty import laplace_std
+from .uncertainty import BootstrapStd, bootstrap_std, laplace_std
 
 # The joint fit's path: one mode unless `options.transfer_path` says otherwise.
 DEFAULT_PATH = TransferPathFit(1)
@@ -179,16 +181,29 @@ def identify_many(
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     d = n_defect
     path = evaluators[0].problem.path(jnp.asarray(joint.split(u)[0]))
+    landings = None
+    if isinstance(options.std, BootstrapStd):
+        u = np.asarray(u)
+
+        def assemble(parts):
+            whole = joint._assemble(parts)
+            return np.asarray(whole.jacobian), np.asarray(whole.residuals), u
+
+        lengths = [x.size for x in xs]
+        landings = bootstrap_landings(evaluators, joint.split(u), lengths, options, assemble)
     results = []
     for i, (e, part, rpm) in enumerate(zip(evaluators, ev.parts, rpms, strict=True)):
         mine = list(range(i * d, (i + 1) * d))
         # This recording's defect first, then everything else: its marginal std.
         order = mine + [k for k in range(J.shape[1]) if k not in mine]
-        std = laplace_std(J[:, order], r, u[order], bounds)
+        laplace = std = laplace_std(J[:, order], r, u[order], bounds)
+        if landings is not None:
+            std = bootstrap_std(landings[:, order], u[order], bounds, laplace)
         loss = float(np.sum(np.asarray(part.residuals) ** 2))
         own = u[i * d : (i + 1) * d]
         fit_args = (e, part, own, std, bounds, float(rpm), history, converged, t_start)
-        results.append(result(*fit_args, loss=loss, path=path))
+        method = dict(laplace=laplace, std_method=options.std.name)
+        results.append(result(*fit_args, loss=loss, path=path, **method))
     return JointIdentification(
         results=results,
         path=path,

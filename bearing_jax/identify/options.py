@@ -9,6 +9,7 @@ from ..geometry import BearingGeometry, bearing
 from .features import sideband_resolving_turns
 from .methods import AbstractFitMethod, LevenbergMarquardt, fit_method
 from .transfer_path import TransferPathFit
+from .uncertainty import BootstrapStd, LaplaceStd
 
 # Default feature windows (s); the inner race's is rounded to whole shaft turns.
 OUTER_WINDOW_S = 0.2
@@ -54,6 +55,9 @@ class IdentifyOptions(eqx.Module):
             recording's PSD peaks); None: the simulated channel is compared as it is.
         method: the fit method, `LevenbergMarquardt()` (the default) or `Adam()`, or its
             name "lm" or "adam" (see `methods`).
+        std: how the reported std is estimated: `BootstrapStd()` (the default: a parametric
+            bootstrap of noise draws at the estimate, never below the Laplace std) or
+            `LaplaceStd()` (the curvature at the optimum only); see `uncertainty`.
         rtol: convergence: relative loss decrease per iteration.
         step_tol: convergence: step size in the unconstrained parameters.
     """
@@ -70,6 +74,7 @@ class IdentifyOptions(eqx.Module):
     interval_scan: int = 32
     transfer_path: TransferPathFit | None = None
     method: AbstractFitMethod = eqx.field(default=LevenbergMarquardt(), converter=fit_method)
+    std: LaplaceStd | BootstrapStd = BootstrapStd()
     rtol: float = 1e-4
     step_tol: float = 1e-3
 

@@ -10,7 +10,7 @@ import numpy as np
 from .features import Features
 from .transfer_path import TransferPath
 
-# Relative Laplace std of d_r above which `Identification.warnings` calls it loose.
+# Relative std of d_r above which `Identification.warnings` calls it loose.
 LOOSE_DEPTH = 0.2
 # Loss above which `Identification.warnings` calls the fit a misfit: each feature group
 # contributes about 1 when the model reproduces a recording to its errors.
@@ -21,7 +21,9 @@ class Identification(eqx.Module):
     """Result of `identify`, SI units (m, m, rpm).
 
     Attributes:
-        width, depth: the estimate; width_std, depth_std: Laplace standard deviations.
+        width, depth: the estimate; width_std, depth_std: their standard deviations, by
+            `std_method` ("bootstrap" or "laplace", `IdentifyOptions.std`); inf where the
+            recording does not determine the parameter.
         rpm: the speed used (fitted when `Bounds.rpm_tolerance` > 0).
         loss: final loss; history: loss per iteration (first entry: at the start).
         converged: whether the stopping rule was met within the budget.
@@ -31,6 +33,7 @@ class Identification(eqx.Module):
         at_bound: (width, depth): whether each estimate sits on its search box's edge
             (within 1 % of the box, in log scale).
         path: the transfer path at the optimum (`IdentifyOptions.transfer_path`), or None.
+        laplace_std: (width, depth) Laplace std (m), from the curvature at the optimum alone.
     """
 
     width: float
@@ -49,6 +52,8 @@ class Identification(eqx.Module):
     simulated: Features
     at_bound: tuple[bool, bool] = (False, False)
     path: TransferPath | None = None
+    laplace_std: tuple[float, float] = (math.nan, math.nan)
+    std_method: str = "laplace"
 
     def warnings(self) -> list[str]:
         """What a user should know before trusting the numbers (empty when nothing)."""
@@ -67,7 +72,7 @@ class Identification(eqx.Module):
             elif not math.isfinite(std):
                 out.append(
                     f"the {name} is not determined by this recording (the loss does not curve"
-                    " along it: infinite Laplace std)"
+                    " along it: infinite std)"
                 )
         if self.loss > MISFIT_LOSS:
             out.append(
