@@ -1,9 +1,10 @@
 """Coverage of the reported std: how often |estimate - truth| <= 2 std over seeded synthetic fits.
 
 Each case is a recording simulated with a known defect and fitted back with `identify`; the
-fit reports both the Laplace std (`Identification.laplace_std`) and the std of
-`IdentifyOptions.std` (the parametric bootstrap by default, `uncertainty.BootstrapStd`), so one
-fit measures both. The draw (case k depends only on the seed and k) cycles through
+fit reports both the Laplace std (`Identification.laplace_std`) and the parametric bootstrap's
+(the study fits with `IdentifyOptions(std=BootstrapStd())`, whose std
+is never below the Laplace one), so one fit measures both. The draw (case k depends only on the
+seed and k) cycles through
 
 - the race (outer, inner) and the sample rate (12, 48 kHz),
 - the sensor noise (none, 20, 10, 3 dB SNR, `bj.add_sensor_noise`),
@@ -26,9 +27,11 @@ identify/README.md; progress goes to stderr.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import _study  # sibling module (identify/ is not a package)
 import jax
@@ -55,13 +58,13 @@ RESONATOR_DAMPING = (0.03, 0.08)
 COVER_SIGMAS = 2.0
 TARGET_COVERAGE = 0.9
 # The fits' settings, kept affordable: a short recording and window, few starts and steps, a
-# short interval scan (its step is 0.11 mm at 12 kHz, so 8 starts span 0.9 mm).
-DURATION_S = 1.0
+# short interval scan (4 starts per peak across 0.95-1.35 times its width).
+DURATION_S = 0.5
 OUTER_WINDOW_S = 0.1
 INNER_WINDOW_TURNS = 5  # the 6205's sidebands need 5 turns (`features.sideband_resolving_turns`)
-N_STARTS = 3
-MAX_ITERATIONS = 12
-INTERVAL_SCAN = 8
+N_STARTS = 2
+MAX_ITERATIONS = 8
+INTERVAL_SCAN = 4
 
 
 def draw_cases(n: int, seed: int) -> list[dict]:
@@ -167,14 +170,31 @@ GROUPS = (
 )
 
 
+def flagged(r: dict, name: str) -> bool:
+    """Whether the fit's warnings tell a user not to trust parameter `name` ("width" or
+    "depth"): not converged, a misfit, the estimate on the box's edge or not determined, and
+    for d_r also loosely determined (`Identification.warnings`)."""
+    label = "width" if name == "width" else "d_r"
+    marks = ("did not converge", "does not reproduce", f"the {label} estimate sits on")
+    marks += (f"the {label} is not determined",) + (
+        ("d_r is determined to",) if label == "d_r" else ()
+    )
+    return any(m in w for w in r["warnings"] for m in marks)
+
+
 def coverage(rows: list[dict]) -> dict:
-    """Per parameter and method: the covered fraction, and how many stds are inf."""
+    """Per parameter and method: the covered fraction, how many stds are inf, and how many
+    fits miss the truth by more than 2 std with no warning about that parameter (a confident
+    wrong number)."""
     out = {"fits": len(rows)}
     for name in ("width", "depth"):
         for method in ("laplace", "bootstrap"):
             hits = [r[f"{name}_covered_{method}"] for r in rows]
             out[f"{name}_{method}"] = sum(hits) / len(hits) if hits else math.nan
+            misses = [not h and not flagged(r, name) for h, r in zip(hits, rows, strict=True)]
+            out[f"{name}_{method}_unflagged_misses"] = sum(misses)
         out[f"{name}_undetermined"] = sum(r[f"{name}_undetermined"] for r in rows)
+        out[f"{name}_flagged"] = sum(flagged(r, name) for r in rows)
     return out
 
 
@@ -192,13 +212,18 @@ def _pct(v: float) -> str:
 
 
 def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> str:
-    columns = ["group", "fits", "width: Laplace", "width: bootstrap", "width inf"]
-    columns += ["d_r: Laplace", "d_r: bootstrap", "d_r inf"]
+    columns = ["group", "fits"]
+    for name in ("width", "d_r"):
+        columns += [f"{name}: Laplace", "bootstrap", "inf", "warned", "unwarned misses"]
 
     def row(label: str, c: dict) -> list[str]:
-        width = [_pct(c["width_laplace"]), _pct(c["width_bootstrap"]), str(c["width_undetermined"])]
-        depth = [_pct(c["depth_laplace"]), _pct(c["depth_bootstrap"]), str(c["depth_undetermined"])]
-        return [label, str(c["fits"]), *width, *depth]
+        cells = [label, str(c["fits"])]
+        for name in ("width", "depth"):
+            cells += [_pct(c[f"{name}_laplace"]), _pct(c[f"{name}_bootstrap"])]
+            cells += [str(c[f"{name}_undetermined"]), str(c[f"{name}_flagged"])]
+            misses = c[f"{name}_laplace_unflagged_misses"], c[f"{name}_bootstrap_unflagged_misses"]
+            cells.append(f"{misses[0]} / {misses[1]}")
+        return cells
 
     rows = [row("all", summary["all"])]
     for label, _ in GROUPS:
@@ -230,7 +255,10 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
         f"truth when |estimate - truth| <= {COVER_SIGMAS:g} std; an infinite std counts as "
         "covered and is counted in the `inf` columns (the recording does not determine the "
         "parameter). Laplace: `Identification.laplace_std`; bootstrap: the reported std "
-        "(`IdentifyOptions.std = BootstrapStd()`, never below the Laplace one).",
+        "(`IdentifyOptions.std = BootstrapStd()`, never below the Laplace one). `warned`: fits "
+        "whose warnings concern that parameter (not converged, a misfit, on the box's edge, not "
+        "determined; for d_r also loosely determined); `unwarned misses` (Laplace / bootstrap): "
+        "fits that miss the truth by more than 2 std with no such warning.",
         "",
         *_study.table(columns, rows),
         "",
@@ -247,6 +275,23 @@ def _snr(s) -> str:
     return "none" if s is None else f"{s:g}"
 
 
+def tabulate(args) -> int:
+    """Write the tables of the cases in `args.tabulate`'s JSON files (the first's settings)."""
+    payloads = [json.loads(f.read_text()) for f in args.tabulate]
+    by_case = {r["case"]: r for pl in payloads for r in pl["cases"]}
+    results = [by_case[k] for k in sorted(by_case)]
+    for r in results:  # the JSON writes an infinite std as null
+        for key in [k for k in r if "_std_" in k and r[k] is None]:
+            r[key] = math.inf
+    first = payloads[0]
+    settings = {**first["settings"], "cases": len(results)}
+    summary = summarise(results)
+    text = markdown(results, summary, settings, first["machine"])
+    payload = {**first, "settings": settings, "summary": summary, "cases": results}
+    _study.write(args, "coverage", text, payload)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = _study.parser(__doc__, "2 short cases (0.3 s, 12 kHz), 1 start, 3 iterations, 4 draws")
     p.add_argument("--cases", type=int, default=None, help="number of cases (default 32)")
@@ -258,7 +303,17 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="reuse compiled code between cases (default: clear JAX's caches before each fit)",
     )
+    p.add_argument(
+        "--tabulate",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="fit nothing: tabulate the cases of these coverage.json files (a case of two "
+        "files: the later one's)",
+    )
     args = p.parse_args(argv)
+    if args.tabulate:
+        return tabulate(args)
     quick = args.quick
     n = args.cases if args.cases is not None else (2 if quick else 32)
     duration = args.duration if args.duration is not None else (0.3 if quick else DURATION_S)

@@ -15,7 +15,9 @@ BOUNDS = Bounds()
 
 
 def _landings(widths, depths):
-    return np.stack([np.asarray(to_unconstrained(w, d, BOUNDS)) for w, d in zip(widths, depths)])
+    return np.stack(
+        [np.asarray(to_unconstrained(w, d, BOUNDS)) for w, d in zip(widths, depths, strict=True)]
+    )
 
 
 def test_noise_draws_read_the_fitted_noise_level_in_the_features_psd():

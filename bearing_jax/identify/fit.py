@@ -26,7 +26,9 @@ lines' pattern is another one), which a spread across the box does not find.
 Stopping: the relative loss decrease and the step both fall below tolerances (converged),
 or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton
 covariance s^2 (J^T J)^-1 at the optimum (`uncertainty.laplace_std`), mapped to physical
-units through the bounded parameterisation.
+units through the bounded parameterisation, or with `IdentifyOptions(std=BootstrapStd())` the
+larger of it and a parametric bootstrap's (`bootstrap_landings`: noise draws of the model at the
+estimate, each read by one Gauss-Newton step).
 """
 
 from __future__ import annotations

@@ -55,9 +55,9 @@ class IdentifyOptions(eqx.Module):
             recording's PSD peaks); None: the simulated channel is compared as it is.
         method: the fit method, `LevenbergMarquardt()` (the default) or `Adam()`, or its
             name "lm" or "adam" (see `methods`).
-        std: how the reported std is estimated: `BootstrapStd()` (the default: a parametric
-            bootstrap of noise draws at the estimate, never below the Laplace std) or
-            `LaplaceStd()` (the curvature at the optimum only); see `uncertainty`.
+        std: how the reported std is estimated: `LaplaceStd()` (the default: the curvature
+            at the optimum) or `BootstrapStd()` (a parametric bootstrap of noise draws at the
+            estimate, never below the Laplace std); see `uncertainty`.
         rtol: convergence: relative loss decrease per iteration.
         step_tol: convergence: step size in the unconstrained parameters.
     """
@@ -74,7 +74,7 @@ class IdentifyOptions(eqx.Module):
     interval_scan: int = 32
     transfer_path: TransferPathFit | None = None
     method: AbstractFitMethod = eqx.field(default=LevenbergMarquardt(), converter=fit_method)
-    std: LaplaceStd | BootstrapStd = BootstrapStd()
+    std: LaplaceStd | BootstrapStd = LaplaceStd()
     rtol: float = 1e-4
     step_tol: float = 1e-3
 

@@ -22,7 +22,7 @@ class Identification(eqx.Module):
 
     Attributes:
         width, depth: the estimate; width_std, depth_std: their standard deviations, by
-            `std_method` ("bootstrap" or "laplace", `IdentifyOptions.std`); inf where the
+            `std_method` ("laplace" or "bootstrap", `IdentifyOptions.std`); inf where the
             recording does not determine the parameter.
         rpm: the speed used (fitted when `Bounds.rpm_tolerance` > 0).
         loss: final loss; history: loss per iteration (first entry: at the start).

@@ -2,12 +2,12 @@
 
 Two estimates of the std, chosen by an object on `IdentifyOptions.std`:
 
-- `LaplaceStd`: the Gauss-Newton covariance s^2 (J^T J)^-1 at the optimum, s^2 the residual
-  variance per degree of freedom (so a misfit widens it). It assumes residuals linear in the
-  parameters and features unbiased by noise; at 10 and 3 dB the fits' d_r errors are several
-  times it (identify/README.md, `coverage`).
-- `BootstrapStd` (the default): a parametric bootstrap. The model at the estimate is simulated
-  for the recording's whole length, scaled by the fitted gain, and `draws` times given fresh
+- `LaplaceStd` (the default): the Gauss-Newton covariance s^2 (J^T J)^-1 at the optimum, s^2
+  the residual variance per degree of freedom (so a misfit widens it). It assumes residuals
+  linear in the parameters and features unbiased by noise; at 10 and 3 dB the fits' d_r errors
+  are often several times it (identify/README.md, `coverage`).
+- `BootstrapStd`: a parametric bootstrap. The model at the estimate is simulated for the
+  recording's whole length, scaled by the fitted gain, and `draws` times given fresh
   white noise at the fitted noise level; each draw's features are read as the recording's, and
   one Gauss-Newton step from the estimate (the model's Jacobian there, computed once) says
   where the fit of that draw would land. The rms offset of those landings from the estimate
