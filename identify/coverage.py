@@ -36,6 +36,8 @@ from pathlib import Path
 import _study  # sibling module (identify/ is not a package)
 import jax
 import numpy as np
+from path_recovery import RESONATOR_DAMPING, RESONATOR_HZ  # the resonator the fit is not told
+from synthetic_recovery import DEPTH_UM, RATES_HZ, RPM, SNRS_DB, WIDTH_MM
 
 import bearing_jax as bj
 from bearing_jax.identify import IdentifyOptions, identify
@@ -43,17 +45,11 @@ from bearing_jax.identify.transfer_path import TransferPathFit
 from bearing_jax.identify.uncertainty import BootstrapStd
 
 FAULTS = ("outer", "inner")
-RATES_HZ = (12_000.0, 48_000.0)
-SNRS_DB = (None, 20.0, 10.0, 3.0)
 SIZES = ("small", "large")
 PATHS = (False, True)
 # Sizes: the small ones as synthetic_recovery.py draws them, the large ones spalls of 1-3 mm.
-SMALL = {"width_mm": (0.1, 0.6), "depth_um": (1.0, 6.0), "profile": "flat"}
+SMALL = {"width_mm": WIDTH_MM, "depth_um": DEPTH_UM, "profile": "flat"}
 LARGE = {"width_mm": (1.0, 3.0), "depth_um": (10.0, 60.0), "profile": "ball"}
-RPM = (1700.0, 1800.0)
-# The resonator the fit is not told (path_recovery.py's draw).
-RESONATOR_HZ = (2000.0, 5000.0)
-RESONATOR_DAMPING = (0.03, 0.08)
 # |error| <= COVER_SIGMAS std counts as covered; the target fraction.
 COVER_SIGMAS = 2.0
 TARGET_COVERAGE = 0.9
