@@ -7,9 +7,9 @@ of the program, its shapes, the JAX version, the devices and the compiler flags,
 process with the same key loads it instead of compiling. The cache never changes a result: a
 program is either the one XLA would compile or it is compiled afresh.
 
-`use_compilation_cache()` turns it on for the `bearing-jax` command (in
-`default_cache_dir()`) unless the environment names a cache directory of its own (`JAX_COMPILATION_CACHE_DIR`; an
-empty value turns the cache off). JAX runs the programs it loads from the cache, so the
+`use_compilation_cache()` turns it on for the `bearing-jax` command (in `default_cache_dir()`)
+unless the environment names a cache directory of its own (`JAX_COMPILATION_CACHE_DIR`; an empty
+value turns the cache off). JAX runs the programs it loads from the cache, so the
 directory is created private to its owner; a cache shared with others would let them run code
 as its user. Importing bearing_jax never calls it: a library changes no
 global setting.

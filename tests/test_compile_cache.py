@@ -58,8 +58,8 @@ def test_an_uncreatable_directory_leaves_the_cache_off(tmp_path, restored_settin
 def test_the_command_stores_its_compiled_programs(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != CACHE_DIR_VARIABLE}
     env["XDG_CACHE_HOME"] = str(tmp_path)
-    command = [sys.executable, "-m", "bearing_jax.cli", "simulate", "--fault", "outer", "--rpm", "1750"]
-    command += ["--duration", "0.02", "--out", str(tmp_path / "run.npz"), "-q"]
+    command = [sys.executable, "-m", "bearing_jax.cli", "simulate", "--fault", "outer"]
+    command += ["--rpm", "1750", "--duration", "0.02", "--out", str(tmp_path / "run.npz"), "-q"]
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     stored = list((tmp_path / "bearing-jax" / "xla").iterdir())

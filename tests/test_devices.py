@@ -1,7 +1,7 @@
 """Every core by default: the command line gives JAX one CPU device per core unless the user's
 XLA_FLAGS name a count, and a batched `simulate`, identify's multi-start losses and a joint fit's
-evaluation split over two forced host devices equal the one-device run (the sweep's two-device run is
-tests/test_sweep.py's)."""
+evaluation split over two forced host devices equal the one-device run (the sweep's two-device
+run is tests/test_sweep.py's)."""
 
 from __future__ import annotations
 
