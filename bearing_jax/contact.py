@@ -10,9 +10,10 @@ import math
 import jax
 import jax.numpy as jnp
 from jax import Array
+from jax.ad_checkpoint import checkpoint_name
 from jax.typing import ArrayLike
 
-from ._kernels import smooth_max0
+from ._kernels import _float_operands, _softplus_parts, smooth_max0
 from .geometry import BearingGeometry
 
 __all__ = [
@@ -92,6 +93,39 @@ def _three_halves_power_jvp(primals, tangents):
     return x * root, 1.5 * root * dx
 
 
+CONTACT_STIFFNESS = "bearing_jax_contact_stiffness"
+"""The `jax.checkpoint` name of the contact stiffness dF/d(deflection) (N/m) in `hertz_force`'s
+derivative: the one quantity of the contact that reverse mode needs from the forward sweep."""
+
+
+@jax.custom_jvp
 def hertz_force(deflection: ArrayLike, stiffness: ArrayLike, length: ArrayLike) -> Array:
     """Compression-only Hertz force K * max(delta, 0)^1.5 (N), smoothed over `length` (m)."""
     return stiffness * three_halves_power(smooth_max0(deflection, length))
+
+
+@hertz_force.defjvp
+def _hertz_force_jvp(primals, tangents):
+    # One rule for the whole force, so that its derivative by the deflection is a single
+    # array, the contact stiffness K 1.5 sqrt(s) sigmoid(u) (s the softplus, u = x / length),
+    # which a checkpoint policy can keep (solver.RK4's `save_contact_stiffness`) instead of
+    # recomputing the softplus. Everything is derived from root = sqrt(s): XLA:CPU keeps a
+    # square root in memory, whereas it copies the softplus polynomials into every consumer
+    # (the force and the stored stiffness), which made the forward sweep of reverse mode
+    # about 1.1x slower when the force read s directly.
+    deflection, stiffness, length = primals
+    d_deflection, d_stiffness, d_length = tangents
+    x, length = _float_operands(deflection, length)
+    u = x * (1.0 / length)
+    soft, w = _softplus_parts(u)
+    slope = jnp.where(u >= 0.0, 1.0, w) / (1.0 + w)  # d softplus / du, from the same exp
+    root = jnp.sqrt(length * soft)
+    power = root * root * root
+    d_power = 1.5 * root
+    contact_stiffness = checkpoint_name(stiffness * d_power * slope, CONTACT_STIFFNESS)
+    tangent = (
+        contact_stiffness * d_deflection
+        + power * d_stiffness
+        + stiffness * d_power * (soft - u * slope) * d_length
+    )
+    return stiffness * power, tangent

@@ -23,9 +23,19 @@ from jax import Array
 
 from ._kernels import SINGLE_KERNEL_AVAILABLE, single_kernel_call
 from ._progress import ProgressMeter
+from .contact import CONTACT_STIFFNESS
 from .model import BearingModel, vector_field
 
 TWO_PI = 2.0 * math.pi
+
+# What reverse mode keeps from the forward sweep inside a checkpoint besides its inputs: the
+# contact stiffness, whose recomputation (the softplus and square root of every ball and
+# stage) is most of the cost of recomputing a step.
+_STIFFNESS_POLICY = jax.checkpoint_policies.save_only_these_names(CONTACT_STIFFNESS)
+# Reverse mode stores the contact stiffness only while it takes at most this much memory: the
+# memory target for a gradient through one simulated second (1 GB; at the default step it
+# needs about 300 MB per simulated second and configuration). Longer runs recompute it.
+STIFFNESS_MEMORY_BYTES = 2**30
 
 
 class AbstractSolver(eqx.Module):
@@ -49,11 +59,18 @@ class RK4(AbstractSolver):
         checkpoint: checkpoint each internal sample's sub-steps, so reverse-mode memory grows
             with the number of internal samples, not with the number of steps.
         unroll: sub-steps per iteration of the inner scan.
+        save_contact_stiffness: with `checkpoint`, reverse mode also stores each RK4 stage's
+            contact stiffness (one number per ball and stage: 36 per step, about 300 MB per
+            simulated second at the default step) instead of recomputing the contact, about
+            1.2x faster; False keeps reverse-mode memory at the states of the internal
+            samples alone (about 17 MB per simulated second). None (the default) stores it
+            where it takes at most `STIFFNESS_MEMORY_BYTES`.
     """
 
     single_kernel: bool = eqx.field(default=True, static=True)
     checkpoint: bool = eqx.field(default=True, static=True)
     unroll: int = eqx.field(default=1, static=True)
+    save_contact_stiffness: bool | None = eqx.field(default=None, static=True)
 
     def integrate(self, model, y0, dt, n_samples, n_substeps, *, t0=0.0, progress=None):
         return integrate_rk4(
@@ -67,6 +84,7 @@ class RK4(AbstractSolver):
             unroll=self.unroll,
             progress=progress,
             single_kernel=self.single_kernel,
+            save_contact_stiffness=self.save_contact_stiffness,
         )
 
 
@@ -167,6 +185,7 @@ def integrate_rk4(
     unroll: int = 1,
     progress: ProgressMeter | None = None,
     single_kernel: bool = True,
+    save_contact_stiffness: bool | None = None,
 ) -> Array:
     """Fixed-step RK4: `n_samples` outer steps of `n_substeps` RK4 steps of size `dt` (s).
 
@@ -215,12 +234,19 @@ def integrate_rk4(
     # 3.45x -> 2.57x the forward run's time, jax.grad 4.47x -> 4.14x).
     origin = jnp.concatenate([y0[:n], jnp.zeros_like(y0[n : 2 * n])])
     single_kernel = single_kernel and SINGLE_KERNEL_AVAILABLE
+    if save_contact_stiffness is None:
+        batch = y0.shape[1] if y0.ndim == 2 else 1
+        stored = n_samples * n_substeps * 4 * model.geometry.n_balls * batch * y0.dtype.itemsize
+        save_contact_stiffness = stored <= STIFFNESS_MEMORY_BYTES
+    save_contact_stiffness = checkpoint and save_contact_stiffness
 
     def advance(z, angles, origin, start, t0, dt, model):
         """`n_substeps` RK4 steps of the deviation `z` (positions, velocities) from `origin`,
         from step `start` at `angles`: the new deviation and the angles' increments."""
         if model.params.slip is None:
-            return _rk4_constant_rates(model, z, angles, origin, dt, n_substeps, unroll)
+            return _rk4_constant_rates(
+                model, z, angles, origin, dt, n_substeps, unroll, save_contact_stiffness
+            )
         full = jnp.concatenate([z, jnp.zeros_like(angles)])
         full_origin = jnp.concatenate([origin, angles])
 
@@ -233,7 +259,8 @@ def integrate_rk4(
 
     # Checkpointed inside the single-kernel call, so that reverse mode recomputes the
     # sub-steps in the same kernel as it transposes them.
-    steps = jax.checkpoint(advance) if checkpoint else advance
+    policy = _STIFFNESS_POLICY if save_contact_stiffness else None
+    steps = jax.checkpoint(advance, policy=policy) if checkpoint else advance
 
     def sample(carry, k):
         z, angles = carry
@@ -253,7 +280,7 @@ def integrate_rk4(
     return ys
 
 
-def _rk4_constant_rates(model, z, angles, origin, dt, n_steps, unroll):
+def _rk4_constant_rates(model, z, angles, origin, dt, n_steps, unroll, save_contact_stiffness):
     """`n_steps` RK4 steps of `vector_field`, for angles that turn at constant rates (no
     slip): the deviation `z` of positions and velocities from `origin` and the increment
     of `angles` after them.
@@ -279,27 +306,37 @@ def _rk4_constant_rates(model, z, angles, origin, dt, n_steps, unroll):
     stage_turn, step_turn = half * rates, sixth * (rates + 2.0 * rates + 2.0 * rates + rates)
 
     def step(carry, _):
-        # The kinematics of both stage pairs come in the carry, computed once each by the
-        # step before: XLA:CPU then keeps them in memory instead of recomputing them (the
-        # trigonometry and defect windows) inside each stage that reads them.
-        z, turned, kin1, kin2 = carry
+        # The kinematics of the three stage angles come in the carry, computed by the step
+        # before: XLA:CPU then keeps them in memory instead of recomputing them (the
+        # trigonometry and defect windows) inside each stage, or each stored residual, that
+        # reads them.
+        z, turned, kin1, kin2, kin4 = carry
         k1 = field(z, kin1)
         k2 = field(z + half * k1, kin2)
         k3 = field(z + half * k2, kin2)
-        z4 = z + dt * k3
-        kin4 = kinematics(turned + dt * rates)
-        k4 = field(z4, kin4)
+        k4 = field(z + dt * k3, kin4)
         z = z + sixth * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         turned = turned + step_turn
-        return (z, turned, kin4, kinematics(turned + stage_turn)), None
+        kin2, next4 = kinematics(turned + stage_turn), kinematics(turned + dt * rates)
+        return (z, turned, kin4, kin2, next4), None
 
     # Zeros computed from `angles` rather than jnp.zeros_like: the angle-only part of this
     # loop then depends on a sample-varying input, so reverse mode's partial evaluation does
     # not hoist it out of the outer loop as a small loop of its own, which XLA:CPU (jaxlib
     # 0.10) would nest inside the single-kernel call and fail to compile.
     turned = 0.0 * angles
-    init = (z, turned, kinematics(turned), kinematics(turned + stage_turn))
-    (z, turned, _, _), _ = jax.lax.scan(step, init, None, length=n_steps, unroll=unroll)
+    init = (
+        z,
+        turned,
+        kinematics(turned),
+        kinematics(turned + stage_turn),
+        kinematics(turned + dt * rates),
+    )
+    if save_contact_stiffness:
+        # Each step's reverse sweep recomputes its kinematics (per bearing, cheap) from the
+        # carry instead of reading nine balls' worth of stored per-ball kinematics.
+        step = jax.checkpoint(step, policy=_STIFFNESS_POLICY, prevent_cse=False)
+    (z, turned, *_), _ = jax.lax.scan(step, init, None, length=n_steps, unroll=unroll)
     return z, turned
 
 

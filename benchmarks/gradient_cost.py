@@ -2,9 +2,11 @@
 
 The loss is the mean square of the simulated signal (float64, 1750 rpm, 0.01 deg step,
 outer-race defect, 1 s simulated by default). Measured in the same run, interleaved: the
-forward run, reverse mode (`jax.grad`, checkpointed per internal sample as `simulate` does
-by default) and forward mode (`jax.jacfwd`, two tangents); the memory XLA assigns to each
-compiled function (its temporary buffers), and for reverse mode without checkpointing too.
+forward run, reverse mode (`jax.grad`, checkpointed per internal sample with the contact
+stiffness stored, as `simulate` does by default for runs up to a few seconds), reverse mode
+recomputing the contact (`bj.RK4(save_contact_stiffness=False)`, as longer runs do) and
+forward mode (`jax.jacfwd`, two tangents); the memory XLA assigns to each compiled function
+(its temporary buffers), and for reverse mode without checkpointing too.
 `--parameters 2,10,50` also times both modes against the forward run for losses of that many
 parameters (half of them setting the width, half the depth, each through a fixed random linear
 combination: every parameter's tangent then travels through the whole loop, as a fit's would).
@@ -87,8 +89,8 @@ def main(argv=None) -> dict:
     C.print_machine(info)
     kw = dict(rpm=C.RPM, duration=duration, fs=C.FS, settle=0.0, step_rpm=C.RPM)
 
-    def loss(width, depth, checkpoint=True):
-        solver = bj.RK4(checkpoint=checkpoint)
+    def loss(width, depth, checkpoint=True, save_contact_stiffness=None):
+        solver = bj.RK4(checkpoint=checkpoint, save_contact_stiffness=save_contact_stiffness)
         sim = bj.simulate(bj.OuterRaceDefect(width, depth), solver=solver, **kw)
         return jnp.mean(sim.signal**2)
 
@@ -104,18 +106,25 @@ def main(argv=None) -> dict:
 
     forward = compiled("forward", loss, *x)
     reverse = compiled("reverse (jax.grad)", jax.grad(loss, argnums=(0, 1)), *x)
+    lean = compiled(
+        "reverse, contact recomputed",
+        jax.grad(lambda w, d: loss(w, d, save_contact_stiffness=False), argnums=(0, 1)),
+        *x,
+    )
     fwd_mode = compiled("forward mode (jax.jacfwd)", jax.jacfwd(lambda v: loss(v[0], v[1])), xv)
     plain = jax.jit(jax.grad(lambda w, d: loss(w, d, False), argnums=(0, 1))).lower(*x).compile()
     print("compile (trace + XLA): " + ", ".join(f"{k} {v:.1f} s" for k, v in compile_s.items()))
     memory = {
         "forward": temp_bytes(forward),
         "reverse (checkpointed)": temp_bytes(reverse),
+        "reverse, contact recomputed": temp_bytes(lean),
         "forward mode (jacfwd)": temp_bytes(fwd_mode),
         "reverse without checkpointing": temp_bytes(plain),
     }
     g_rev = [float(g) for g in reverse(*x)]
     g_fwd = [float(g) for g in fwd_mode(xv)]
-    agree = max(abs(a - b) / abs(b) for a, b in zip(g_rev, g_fwd, strict=True))
+    g_lean = [float(g) for g in lean(*x)]
+    agree = max(abs(a - b) / abs(b) for g in (g_rev, g_lean) for a, b in zip(g, g_fwd, strict=True))
     print(f"d loss / d (width, depth): reverse {g_rev}, forward {g_fwd} (rel diff {agree:.2g})")
     assert agree < 1e-6, "reverse and forward mode disagree"
 
@@ -123,6 +132,7 @@ def main(argv=None) -> dict:
     fns = {
         "forward": lambda: C.block(forward(*x)),
         "reverse (jax.grad)": lambda: C.block(reverse(*x)),
+        "reverse, contact recomputed": lambda: C.block(lean(*x)),
         "forward mode (jax.jacfwd)": lambda: C.block(fwd_mode(xv)),
     }
     timings = C.interleaved(fns, repeats)

@@ -98,3 +98,32 @@ def test_gradient_finite_with_balls_out_of_contact():
 
     g = jax.grad(f)(DEPTH)
     assert np.isfinite(float(g)) and float(g) == 0.0
+
+
+def test_stored_contact_stiffness_does_not_change_gradients(reverse_grads):
+    # Reverse mode keeps each stage's contact stiffness from the forward sweep by default;
+    # recomputing it instead must give the same gradient.
+    solver = bj.RK4(save_contact_stiffness=False)
+    recomputed = jax.jit(jax.grad(lambda w, d: energy(w, d, RPM, solver=solver), argnums=(0, 1)))(
+        WIDTH, DEPTH
+    )
+    for a, b in zip(recomputed, reverse_grads[:2], strict=True):
+        assert float(a) == pytest.approx(float(b), rel=1e-10)
+
+
+@pytest.mark.parametrize("deflection", [-3e-7, -2e-8, 0.0, 1e-8, 4e-6])
+def test_hertz_force_derivatives_match_the_plain_formula(deflection):
+    # K softplus_L(delta)^1.5 written with jax.nn.softplus: its autodiff derivatives by the
+    # deflection, the stiffness and the smoothing length against hertz_force's own rule. The
+    # plain formula's length derivative, softplus(u) - u sigmoid(u) with u = delta / L,
+    # cancels to its rounding (eps u) in deep contact, hence the absolute tolerance there.
+    def plain(x, k, length):
+        return k * (length * jax.nn.softplus(x / length)) ** 1.5
+
+    args = (jnp.asarray(deflection), jnp.asarray(9.4e9), jnp.asarray(1e-8))
+    value, grads = jax.value_and_grad(bj.hertz_force, argnums=(0, 1, 2))(*args)
+    ref_value, ref_grads = jax.value_and_grad(plain, argnums=(0, 1, 2))(*args)
+    assert float(value) == pytest.approx(float(ref_value), rel=1e-13)
+    cancellation = 1e-14 * abs(float(grads[0])) * abs(deflection) / 1e-8
+    for g, r, tol in zip(grads, ref_grads, (0.0, 0.0, cancellation), strict=True):
+        assert float(g) == pytest.approx(float(r), rel=1e-12, abs=tol + 1e-300)
