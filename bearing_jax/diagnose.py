@@ -26,6 +26,13 @@ band of width B carries modulation only up to B (attenuated ~(B - f)/B), and nar
 belong to an interference: unconstrained, the kurtogram of record 234 picks a 125 Hz band at
 5.9 kHz (kurtosis 750) that hides the fault.
 
+**Bands for the outer family.** A healthy bearing's varying compliance vibrates smoothly at
+BPFO and its harmonics, and the squared envelope of a band holding two of them has a line at
+BPFO; a fault's impacts excite the structure's resonances far above those harmonics. The outer
+family's evidence is therefore read only in bands starting at `outer_band_min_hz`
+(`VARYING_COMPLIANCE_HARMONICS` BPFO, at most fs/4); where the raw view's band starts lower, the
+raw kurtogram's most impulsive band above that edge is read for the outer family alone.
+
 **Evidence.** In a band's squared envelope spectrum (SES, Hann window), each line's prominence
 (dB over the local median, `signal.prominence_db`) is read and clipped at 0 dB, at every speed
 of a grid over `rpm * (1 +- rpm_tolerance)` fine enough that the highest line moves half a bin
@@ -99,6 +106,7 @@ __all__ = [
     "MAX_RPM_TOLERANCE",
     "QUIET_KURTOSIS",
     "MIN_SAMPLES",
+    "VARYING_COMPLIANCE_HARMONICS",
     "SHAFT_LINES",
     "SHAFT_VISIBLE_DB",
     "Diagnosis",
@@ -110,6 +118,7 @@ __all__ = [
     "fault_harmonics",
     "kurtogram_levels",
     "min_bandwidth_hz",
+    "outer_band_min_hz",
     "view_signal",
 ]
 
@@ -129,6 +138,14 @@ MIN_SAMPLES = 1024
 
 MAX_RPM_TOLERANCE = 0.1
 """Largest relative speed uncertainty `diagnose` searches."""
+
+VARYING_COMPLIANCE_HARMONICS = 25.0
+"""Lowest band edge, in harmonics of BPFO, where the outer family's lines are read. A healthy
+bearing's varying compliance vibrates at BPFO and its harmonics, smoothly: the squared envelope
+of a band holding two of those harmonics has a line at BPFO. Scaled to 10 dB over white noise,
+its raw spectrum carries BPFO harmonics 10 dB over the local median up to the 16th-28th (the
+healthy cases of identify/diagnosis_rigs.py); a fault's impacts excite the structure's
+resonances, 2-8 kHz there (20-250 BPFO), 2-6 kHz on CWRU's drive end (19-56 BPFO)."""
 
 QUIET_KURTOSIS = 1.0
 """Band kurtosis K at which a "none" keeps half its confidence, `/ (1 + K / QUIET_KURTOSIS)`.
@@ -265,12 +282,13 @@ def kurtogram_levels(n: int, fs: float, min_bandwidth: float) -> int:
 
 
 def candidate_bands(
-    kurtogram: sg.Kurtogram, fs: float, min_bandwidth: float
+    kurtogram: sg.Kurtogram, fs: float, min_bandwidth: float, min_low_hz: float = 0.0
 ) -> list[tuple[tuple[float, float], float, float]]:
-    """The most impulsive band of each kurtogram level at least `min_bandwidth` Hz wide.
+    """The most impulsive band of each kurtogram level at least `min_bandwidth` Hz wide and
+    starting at or above `min_low_hz`.
 
     Returns `[((f_lo, f_hi), kurtosis, level), ...]`, band edges in Hz, most impulsive first
-    (the first is the kurtogram's choice under that width constraint).
+    (the first is the kurtogram's choice under those constraints).
     """
     kmap = np.asarray(kurtogram.kurtosis)
     n_cols = kmap.shape[1]
@@ -279,26 +297,53 @@ def candidate_bands(
         zip(np.asarray(kurtogram.n_bands), np.asarray(kurtogram.levels), strict=True)
     ):
         width = fs / 2.0 / int(nb)
-        if width < min_bandwidth:
+        above = np.flatnonzero(np.arange(int(nb)) * width >= min_low_hz)
+        if width < min_bandwidth or not above.size:
             continue
         values = kmap[row, :: n_cols // int(nb)]
-        j = int(np.argmax(values))
+        j = int(above[np.argmax(values[above])])
         out.append(((float(j * width), float((j + 1) * width)), float(values[j]), float(level)))
     return sorted(out, key=lambda c: -c[1])
+
+
+def outer_band_min_hz(
+    bearing: str | BearingGeometry, rpm: float, fs: float, rpm_tolerance: float = 0.01
+) -> float:
+    """Lowest band edge (Hz) at which the outer family's lines are read:
+    `VARYING_COMPLIANCE_HARMONICS * BPFO` at the highest speed searched, at most `fs / 4` (so
+    that the upper half of the spectrum's bands always remains)."""
+    bpfo = float(fault_frequencies(_geometry(bearing), rpm * (1.0 + rpm_tolerance)).bpfo)
+    return min(VARYING_COMPLIANCE_HARMONICS * bpfo, fs / 4.0)
 
 
 def _read_view(
     x, fs, rpm, geometry, tolerance, n_harmonics, method, specs
 ) -> tuple[list[Reading], float]:
-    """Every candidate band's reading, and the kurtosis of the most impulsive band."""
+    """Every candidate band's reading, and the kurtosis of the most impulsive band. The outer
+    family has no evidence in a band starting below `outer_band_min_hz`; where the raw view's
+    band does, the raw view's most impulsive band above it is read for the outer family."""
     y = view_signal(x, method)
     bw_min = min_bandwidth_hz(geometry, rpm, n_harmonics, tolerance)
+    outer_min = outer_band_min_hz(geometry, rpm, fs, tolerance)
     kurtogram = sg.fast_kurtogram(y, fs, kurtogram_levels(y.shape[-1], fs, bw_min))
     candidates = candidate_bands(kurtogram, fs, bw_min)
     bands = [band for band, _, _ in candidates]
+    outer_only = []
     if method == "raw":
         bands = bands[:1]  # raw bands may hold tones: only the most impulsive one
-    readings = [read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs) for b in bands]
+        if bands[0][0] < outer_min:
+            outer_only = [b for b, _, _ in candidate_bands(kurtogram, fs, bw_min, outer_min)[:1]]
+    readings = []
+    for b in bands + outer_only:
+        r = read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs)
+        keep = (
+            {"outer"}
+            if b in outer_only
+            else set(FAMILIES) - ({"outer"} if b[0] < outer_min else set())
+        )
+        readings.append(
+            r._replace(evidence={f: r.evidence[f] if f in keep else 0.0 for f in FAMILIES})
+        )
     return readings, candidates[0][1]
 
 

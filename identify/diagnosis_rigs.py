@@ -14,9 +14,10 @@ The SNR is that of a faulty bearing of the rig: a faulty recording's noise is `S
 own power, a healthy recording's the same as the outer-race fault of that case's size would get
 on the same rig (the same sensor records both). A healthy bearing's own vibration (the varying
 compliance at the ball-pass frequency: smooth, periodic, no impacts) is some 60 dB weaker than a
-fault's impacts (58-64 dB in cases 1, 9, 33 and 41); scaled to 10 dB above the noise it would
-be a rig whose sensor noise falls with the bearing's condition, and its BPFO lines a fault-free
-vibration no real sensor records so clearly.
+fault's impacts (58-64 dB in cases 1, 9, 33 and 41). A second group of recordings holds every
+healthy case again with its noise 10 dB below that vibration's own power (`OWN_SNR_DB`): a rig
+whose sensor resolves a healthy bearing's BPFO lines, which must not read as an outer-race
+fault. Its rows say "own" in the column "noise of".
 
 With the data folder of CWRU records present (`--data`, default ../shared/data/cwru), every
 record there is diagnosed too (its catalog's bearing), as a second table of calls and
@@ -58,6 +59,7 @@ DURATION_S = 2.0
 CONFIDENCE_BINS = (0.0, 0.25, 0.5, 0.75, 0.9, 1.0)
 CWRU_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cwru"
 REFERENCE_FAULT = "outer"  # the fault whose power sets a healthy recording's noise
+OWN_SNR_DB = 10.0  # the second group: healthy recordings 10 dB over their own vibration
 
 
 def draw_cases(n: int, seed: int) -> list[dict]:
@@ -79,9 +81,16 @@ def draw_cases(n: int, seed: int) -> list[dict]:
                 "width": float(rng.uniform(*WIDTH_MM)) * 1e-3,
                 "depth": float(rng.uniform(*DEPTH_UM)) * 1e-6,
                 "seed": int(rng.integers(2**31)),
+                "noise_of": REFERENCE_FAULT,
             }
         )
     return cases
+
+
+def own_noise_cases(cases: list[dict]) -> list[dict]:
+    """The second group: every healthy case of `cases`, its noise `OWN_SNR_DB` below the power
+    of its own vibration."""
+    return [{**c, "snr_db": OWN_SNR_DB, "noise_of": "own"} for c in cases if c["fault"] == "none"]
 
 
 def _clean(case: dict, fault: str) -> np.ndarray:
@@ -103,9 +112,11 @@ def _clean(case: dict, fault: str) -> np.ndarray:
 def recording(case: dict) -> np.ndarray:
     """The simulated recording of `case`: resonator acceleration with slip and sensor noise
     `snr_db` below the power of the case's fault, or for a healthy bearing of the outer-race
-    fault of the same size on the same rig (module docstring)."""
+    fault of the same size on the same rig, or, in the second group, of its own vibration
+    (module docstring)."""
     x = _clean(case, case["fault"])
-    reference = x if case["fault"] != "none" else _clean(case, REFERENCE_FAULT)
+    own = case["fault"] != "none" or case.get("noise_of") == "own"
+    reference = x if own else _clean(case, REFERENCE_FAULT)
     rms = np.sqrt(np.mean(reference**2) / 10.0 ** (case["snr_db"] / 10.0))
     return np.asarray(bj.add_sensor_noise(x, rms=rms, seed=case["seed"]))
 
@@ -170,9 +181,14 @@ def calibration(results: list[dict]) -> list[dict]:
 
 def _summary(results: list[dict], faults) -> list[str]:
     lines = ["", "| fault | recordings | named right |", "|---|---|---|"]
-    for fault in faults:
+    groups = [(f, None) for f in faults]
+    if any(r.get("noise_of") == "own" for r in results):
+        groups = [(f, n) for f in faults for n in (("outer", "own") if f == "none" else (None,))]
+    for fault, noise in groups:
         mine = [r for r in results if r["fault"] == fault]
-        lines.append(f"| {fault} | {len(mine)} | {sum(r['right'] for r in mine)} |")
+        mine = [r for r in mine if noise is None or r.get("noise_of") == noise]
+        label = fault if noise is None else f"{fault} (noise of {noise})"
+        lines.append(f"| {label} | {len(mine)} | {sum(r['right'] for r in mine)} |")
     lines += ["", "| confidence | calls | right |", "|---|---|---|"]
     for row in calibration(results):
         lines.append(f"| {row['lo']:g}-{row['hi']:g} | {row['calls']} | {row['right']} |")
@@ -214,6 +230,7 @@ def markdown(results: list[dict], info: dict, cwru: list[dict] | None = None) ->
             f"{r['fs'] / 1e3:.1f}",
             f"{r['resonator_hz'] / 1e3:.1f}",
             f"{r['snr_db']:g}",
+            r.get("noise_of", REFERENCE_FAULT) if r["fault"] == "none" else "",
             r["fault"],
             r["called"],
             f"{r['confidence']:.2f}",
@@ -221,8 +238,8 @@ def markdown(results: list[dict], info: dict, cwru: list[dict] | None = None) ->
         ]
         for r in results
     ]
-    columns = ["case", "bearing", "rpm", "fs kHz", "resonance kHz", "SNR dB", "fault", "called",
-               "confidence", "right"]  # fmt: skip
+    columns = ["case", "bearing", "rpm", "fs kHz", "resonance kHz", "SNR dB", "noise of", "fault",
+               "called", "confidence", "right"]  # fmt: skip
     lines = ["# Diagnosis across rigs", "", _study.machine_line(info), ""]
     lines += _study.table(columns, rows) + _summary(results, FAULTS)
     if cwru:
@@ -239,12 +256,14 @@ def main(argv: list[str] | None = None) -> int:
     n = args.cases or (8 if args.quick else 48)
     info = _study.machine()
     results = []
-    for case in draw_cases(n, args.seed):
+    cases = draw_cases(n, args.seed)
+    for case in cases + own_noise_cases(cases):
         result = run_case(case)
         results.append(result)
         _study.log(
             f"case {case['case']}/{n}: {case['bearing']} {case['fault']} at {case['rpm']:.0f} rpm,"
-            f" {case['fs'] / 1e3:.1f} kHz, {case['snr_db']:g} dB -> {result['called']}"
+            f" {case['fs'] / 1e3:.1f} kHz, {case['snr_db']:g} dB of {case['noise_of']}"
+            f" -> {result['called']}"
             f" ({result['confidence']:.2f}) in {result['seconds']:.1f} s"
         )
     cwru = run_cwru(args.data) if args.data.is_dir() and not args.quick else []

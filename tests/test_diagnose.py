@@ -24,6 +24,7 @@ from bearing_jax.diagnose import (
     diagnose,
     diagnose_recording,
     fault_harmonics,
+    outer_band_min_hz,
 )
 from bearing_jax.reproduction import harmonic_table
 
@@ -102,7 +103,8 @@ def test_outer_race_impacts_and_the_speed_search():
     assert d.line("3BPFO").hz == pytest.approx(3 * bpfo, rel=1e-3)
     assert d.evidence_db["outer"] > DEFAULT_THRESHOLD_DB > d.evidence_db["inner"]
     lo, hi = d.band_hz
-    assert 0.0 <= lo < 3000.0 < hi <= FS / 2  # the band holds the ring's 3 kHz
+    # The band holds (the upper half of) the ring's 3 kHz, above BPFO's 25th harmonic.
+    assert outer_band_min_hz(GEOMETRY, RPM, FS) <= lo <= 3000.0 < hi <= FS / 2
     out = d.as_dict()  # where each family had its evidence; the winner's is the band reported
     assert out["family_band"]["outer"] == {"view": out["view"], "band_hz": out["band_hz"]}
     assert set(out["family_band"]) == {"outer", "inner", "ball"}
@@ -446,6 +448,18 @@ def test_simulated_healthy_bearing_in_record_97_background(simulated):
     noisy = x + 0.69 * np.random.default_rng(12).standard_normal(x.size)  # 0.07 g rms
     d = diagnose(noisy, FS, RPM)
     assert d.fault == "none", d.evidence_db
+
+
+def test_healthy_bearing_resolved_over_its_own_noise_is_none(simulated):
+    # Noise 10 dB below the healthy bearing's own varying-compliance vibration: its BPFO
+    # harmonics fill the raw spectrum's low bands (30 dB outer evidence at 0-1.5 kHz), but a
+    # fault's lines are read only in bands above them.
+    x = simulated["none"]
+    noisy = x + np.sqrt(np.mean(x**2) / 10.0) * np.random.default_rng(13).standard_normal(x.size)
+    d = diagnose(noisy, FS, RPM)
+    assert d.fault == "none", d.evidence_db
+    view, (lo, hi) = d.family_band["outer"]
+    assert lo >= 25 * FREQS["bpfo"]
 
 
 def test_plot_diagnosis(simulated, tmp_path):
