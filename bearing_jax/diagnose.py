@@ -15,7 +15,7 @@ differentiable function: the band, the speed and the family are chosen in Python
   tone survives it, so every band of its kurtogram is a safe candidate: the best band of each
   kurtogram level is analysed and the one with the most evidence kept;
 - *raw* (mean removed): where there is little interference the resonance-borne impacts stand
-  out furthest here (evidence 31-43 dB on the CWRU faults, against 22-35 dB pre-whitened); but
+  out furthest here (evidence 28-43 dB on the CWRU faults, against 22-35 dB pre-whitened); but
   on record 109 the raw kurtogram picks a 10.5-12 kHz band of another impulsive source (11 dB,
   no diagnosis) where the pre-whitened view still finds the inner race (26 dB). A raw band can
   hold tones, whose products make lines at their difference frequencies (a healthy bearing's
