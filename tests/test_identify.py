@@ -36,7 +36,7 @@ from bearing_jax.identify.features import (
     segment_starts,
 )
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
-from bearing_jax.identify.uncertainty import laplace_std
+from bearing_jax.identify.uncertainty import BootstrapStd, LaplaceStd, laplace_std
 
 FS, RPM = 12_000.0, 1750.0
 G = bj.bearing("6205")
@@ -48,6 +48,7 @@ IDENTIFY_KEYS = (
     "depth_um",
     "width_std_mm",
     "depth_std_um",
+    "std_method",
     "rpm",
     "loss",
     "converged",
@@ -326,6 +327,26 @@ def test_cli_identify_bad_input_exits_2(tmp_path, capsys, recording):
     err = capsys.readouterr().err
     assert "periods" in err and "Traceback" not in err
     assert main(["identify", str(short), "--fault", "ball"]) == 2
+
+
+def test_cli_identify_std_method_reaches_the_fit(tmp_path, capsys, recording, monkeypatch):
+    import bearing_jax.identify as identify_package
+
+    path = tmp_path / "outer.npz"
+    np.savez(path, signal=recording, fs=FS, rpm=RPM)
+    asked = []
+
+    def capture(*args, options, **kwargs):
+        asked.append(options.std)
+        raise ValueError("captured")
+
+    monkeypatch.setattr(identify_package, "identify", capture)
+    for name, expected in (("laplace", LaplaceStd()), ("bootstrap", BootstrapStd())):
+        argv = ["identify", str(path), "--fault", "outer", "--force", "--std", name]
+        assert main(argv) == 2 and "captured" in capsys.readouterr().err
+        assert asked[-1] == expected
+    assert main(["identify", str(path), "--fault", "outer", "--std", "sandwich"]) == 2
+    assert "--std" in capsys.readouterr().err
 
 
 def test_cli_identify_follows_the_cwru_catalog(tmp_path, capsys, recording):

@@ -4,10 +4,11 @@ Reads every format `bearing_jax.data.load_recording` reads, checks that neither 
 catalog (for a `.mat` record) nor the diagnosis contradicts the fault asked for, fits with
 `bearing_jax.identify.identify` in the model `--model` names (`bearing_jax.identify.FitModel`;
 a progress line per iteration on stderr), and prints a summary or, with `--json`, exactly
-`{width_mm, depth_um, width_std_mm, depth_std_um, rpm, loss, converged, iterations, seconds}`
-(and `transfer_path`, the fitted path's modes, where the model fits one). With `--same-rig`,
-every FILE is fitted together (`bearing_jax.identify.identify_many`: one transfer path shared,
-one defect each), and the JSON lists one such object per recording. Also reports on stderr the
+`{width_mm, depth_um, width_std_mm, depth_std_um, std_method, rpm, loss, converged, iterations,
+seconds}` (the std from `--std`: laplace or bootstrap; and `transfer_path`, the fitted path's
+modes, where the model fits one). With `--same-rig`, every FILE is fitted together
+(`bearing_jax.identify.identify_many`: one transfer path shared, one defect each), and the JSON
+lists one such object per recording. Also reports on stderr the
 model-free entry-exit interval (`identify.interval`) as a check.
 Exit codes: 0 converged, 1 the fit did not converge (the JSON still says so), 2 bad input.
 """
@@ -20,6 +21,7 @@ from functools import partial
 from ..defects import NoDefect, defect_type
 from ..identify.features import FITTED_FAULTS
 from ..identify.fit_model import FIT_MODELS, FitModel, choose_fit_model
+from ..identify.uncertainty import STD_METHODS
 from . import _common as common
 
 HELP = "estimate a race defect's width and d_r from a recording"
@@ -75,6 +77,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         type=int,
         default=25,
         help=f"iteration budget (1 to {MAX_ITERATIONS}, default 25)",
+    )
+    p.add_argument(
+        "--std",
+        choices=STD_METHODS,
+        default="laplace",
+        help="error bars: the Laplace std from the fit's curvature (default), or a parametric "
+        "bootstrap over noise redraws of the fitted model, never below it (about 10 %% more "
+        "time on a cold fit)",
     )
     p.add_argument(
         "--force",
@@ -161,6 +171,7 @@ def _fit(args, recording, rpm: float, geometry, model: FitModel):
     from ..identify import identify
 
     settings = {"n_starts": args.starts, "max_iterations": args.max_iterations}
+    settings["std"] = STD_METHODS[args.std]
     if args.profile is not None:
         settings["profile"] = args.profile
     with common.ProgressBar("compiling, evaluating the starts", enabled=not args.quiet) as bar:
@@ -271,6 +282,7 @@ def _run_same_rig(args: argparse.Namespace) -> int:
         "rig" if args.model == "auto" else args.model, catalog_record=False
     )
     settings = {"n_starts": args.starts, "max_iterations": args.max_iterations}
+    settings["std"] = STD_METHODS[args.std]
     settings["transfer_path"] = model.path or DEFAULT_PATH
     if args.profile is not None:
         settings["profile"] = args.profile

@@ -26,3 +26,5 @@ from .parameters import DefectEstimate as DefectEstimate
 from .result import Identification as Identification
 from .transfer_path import TransferPath as TransferPath
 from .transfer_path import TransferPathFit as TransferPathFit
+from .uncertainty import BootstrapStd as BootstrapStd
+from .uncertainty import LaplaceStd as LaplaceStd

@@ -92,12 +92,14 @@ class Identification(eqx.Module):
         return out
 
     def as_dict(self) -> dict:
-        """The CLI's JSON: mm and um, plus rpm, loss, converged, iterations, seconds."""
+        """The CLI's JSON: mm and um, the std's method, rpm, loss, converged, iterations,
+        seconds."""
         return {
             "width_mm": self.width * 1e3,
             "depth_um": self.depth * 1e6,
             "width_std_mm": self.width_std * 1e3,
             "depth_std_um": self.depth_std * 1e6,
+            "std_method": self.std_method,
             "rpm": self.rpm,
             "loss": self.loss,
             "converged": self.converged,

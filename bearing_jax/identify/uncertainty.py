@@ -93,6 +93,10 @@ class BootstrapStd(eqx.Module):
     name = "bootstrap"
 
 
+STD_METHODS = {"laplace": LaplaceStd(), "bootstrap": BootstrapStd()}
+"""The std methods by name, with their default settings (the CLI's `--std`)."""
+
+
 def dphysical_du(u: np.ndarray, bounds: Bounds) -> np.ndarray:
     """d(width, depth) / d(u[0], u[1]) for p = lo (hi / lo)^sigmoid(u), and (width, depth)."""
     out = []
