@@ -51,7 +51,7 @@ def step_cost(batch: int | None, dtype) -> dict:
     def cost(n_steps):
         def run(z, angles):
             origin = jnp.zeros_like(z)
-            return _rk4_constant_rates(model, z, angles, origin, dtype(dt), n_steps, True)
+            return _rk4_constant_rates(model, z, angles, origin, dtype(dt), n_steps, True, False)
 
         compiled = jax.jit(run).lower(y0[: 2 * n], y0[2 * n :]).compile()
         analysis = compiled.cost_analysis()
