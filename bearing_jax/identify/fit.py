@@ -50,7 +50,7 @@ from .interval import BAND_HI_FRACTION, DEFAULT_MAX_WIDTH, interval_candidates, 
 from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
-from .problem import Evaluator, _recording_features, simulate_features
+from .problem import Evaluator, _recording_features
 from .result import Identification
 from .uncertainty import (
     BootstrapStd,
@@ -277,8 +277,10 @@ def bootstrap_landings(evaluators, us, lengths, options: IdentifyOptions, assemb
     draws = []
     for e, u, n in zip(evaluators, us, lengths, strict=True):
         q, u = e.problem, jnp.asarray(u)
-        simulation = simulate_features(u, q)
-        _, ev, _ = e.at_prediction(u)
+        # `Evaluator.at_prediction`, from this one solver run.
+        simulation = e.simulate(u)
+        _, first, _ = e.evaluate(u, e.recorded, simulation)
+        _, ev, _ = e.reweighted(u, simulation, first)
         clean = model_recording(u, q, int(n))
         xs = noise_draws(clean, ev.gain, ev.noise, q.fs, method.draws, method.seed)
         setting = (q.fs, q.rpm, q.geometry, q.spec, q.n_samples, options.coherent_raw_lines)
