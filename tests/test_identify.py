@@ -276,6 +276,19 @@ def test_identify_recovers_width_and_depth_from_the_default_start(recording):
     assert set(result.as_dict()) == set(IDENTIFY_KEYS)
 
 
+def test_bootstrap_std_of_a_fit_is_never_below_its_laplace_std(recording):
+    # The bootstrap reads noise redraws of the fitted model at the recording's own noise level,
+    # each by one Gauss-Newton step: a spread that includes the noise's bias, floored at the
+    # curvature's std; the result says which std it reports.
+    noisy = np.asarray(bj.add_sensor_noise(recording, snr_db=10.0, seed=5))
+    options = IdentifyOptions(n_starts=1, max_iterations=2, std=BootstrapStd(draws=3, seed=1))
+    fit = identify(noisy, FS, RPM, fault="outer", options=options)
+    assert fit.std_method == "bootstrap" and fit.as_dict()["std_method"] == "bootstrap"
+    assert np.all(np.isfinite(fit.laplace_std)) and np.all(np.asarray(fit.laplace_std) > 0)
+    assert fit.width_std >= fit.laplace_std[0] and fit.depth_std >= fit.laplace_std[1]
+    assert np.isfinite(fit.width_std) and np.isfinite(fit.depth_std)
+
+
 def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypatch):
     # A recording of the same length at another speed (same solver sub-step count) reuses the
     # compiled evaluation: the simulator is not traced again.
