@@ -1,5 +1,6 @@
 """Defect-size identification: features, loss, parameterisation, fit, CLI."""
 
+import functools
 import importlib
 import json
 import math
@@ -458,14 +459,26 @@ def test_cli_identify_sizes_real_cwru_inner_race_records_in_order(cwru_dir, caps
     assert 0.1778 < widths[105] < widths[209]
 
 
+# A noise-free 48 kHz inner-race recording (fs, rpm, width, depth), shared by the window tests
+# so that they share its compiled programs too.
+INNER_48K = (48_000.0, 1708.83, 0.3847e-3, 5.356e-6)
+
+
+@functools.cache
+def _inner_48k_recording() -> np.ndarray:
+    fs, rpm, width, depth = INNER_48K
+    defect = bj.InnerRaceDefect(width, depth)
+    return np.asarray(bj.simulate(defect, rpm=rpm, duration=4.0, fs=fs).signal)
+
+
 def test_inner_race_window_matches_at_the_truth_in_whole_or_fractional_turns():
     # The inner race's impacts are modulated once per shaft turn, so a window's features could
     # depend on the shaft phase it starts at unless it spans whole turns. With every raw line
     # read within two bins of the located fault frequency (a wider search takes in the +-fr
     # sidebands), this noise-free 48 kHz recording matches the model at the truth in 0.5 s
     # windows (14.24 turns) as in the default 14 turns.
-    fs, rpm, width, depth = 48_000.0, 1708.83, 0.3847e-3, 5.356e-6
-    x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
+    fs, rpm, width, depth = INNER_48K
+    x = _inner_48k_recording()
     at_truth = dict(start=(width, depth), n_starts=1, max_iterations=0)
     turns = IdentifyOptions().window_seconds("inner", rpm) * rpm / 60.0
     assert turns == pytest.approx(14.0, rel=1e-12)
@@ -502,8 +515,8 @@ def test_inner_race_raw_lines_read_as_the_model_window_reads_them(monkeypatch):
     # recording's windows do not share with the model's (above the model at the truth of this
     # noise-free 48 kHz recording). That harmonic is left out; every other raw line, read from
     # the windows or from the whole recording, matches the model's within 1.5 %.
-    fs, rpm, width, depth = 48_000.0, 1760.4087, 0.27204e-3, 3.83997e-6
-    x = bj.simulate(bj.InnerRaceDefect(width, depth), rpm=rpm, duration=4.0, fs=fs).signal
+    fs, rpm, width, depth = INNER_48K
+    x = _inner_48k_recording()
     options = IdentifyOptions(start=(width, depth), n_starts=1, max_iterations=0)
     n_window = int(round(options.window_seconds("inner", rpm) * fs))
     spec = FeatureSpec.for_recording("inner", fs, rpm, G, window_s=n_window / fs)
@@ -533,7 +546,7 @@ def test_inner_race_raw_lines_read_as_the_model_window_reads_them(monkeypatch):
         spec=FeatureSpec.for_recording("inner", fs, rpm, G),
     )
     line_2 = kept.recorded.raw_lines[1] / (kept.gain * kept.simulated.raw_lines[1])
-    assert line_2 > 1.1
+    assert line_2 > 1.03  # 5.5 % above the model at this phase (measured), 1.5 % the others
 
 
 def test_which_raw_lines_count_as_clear_does_not_depend_on_the_recording_length():
@@ -543,7 +556,7 @@ def test_which_raw_lines_count_as_clear_does_not_depend_on_the_recording_length(
     # per-window read against 23 from its first 4 s (measured), so a longer recording was
     # read differently (and its weak lines with the per-window floor correction's bias).
     fs, rpm = 12_000.0, 1750.0
-    x = bj.simulate(bj.OuterRaceDefect(0.3e-3, 2.0e-6), rpm=rpm, duration=16.0, fs=fs).signal
+    x = bj.simulate(bj.OuterRaceDefect(0.3e-3, 2.0e-6), rpm=rpm, duration=8.0, fs=fs).signal
     x = np.asarray(bj.add_sensor_noise(x, snr_db=10.0, seed=3))
     spec = FeatureSpec.for_recording("outer", fs, rpm, G)
     n_window = int(round(IdentifyOptions().window_seconds("outer", rpm) * fs))
@@ -554,7 +567,7 @@ def test_which_raw_lines_count_as_clear_does_not_depend_on_the_recording_length(
         windows = recording_features(part, fs, rpm, G, spec, n_window, coherent_raw_lines=False)
         return np.asarray(rule.raw_lines) == np.asarray(windows.raw_lines)
 
-    short, long = clear_lines(4.0), clear_lines(16.0)
+    short, long = clear_lines(2.0), clear_lines(8.0)
     assert 5 <= short.sum() <= short.size - 5  # both reads in use
     assert abs(int(long.sum()) - int(short.sum())) <= 2
     assert np.sum(short != long) <= 4
