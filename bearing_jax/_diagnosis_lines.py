@@ -4,6 +4,7 @@ prominence at every speed of a grid, and each family's evidence (method: `bearin
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -27,6 +28,8 @@ _MAX_BINS = 2
 _MASK_BINS = 1.0
 _MASK_FRACTION = 1e-3
 _FIT_MIN_DB = 6.0  # lines weaker than this (over the local median) do not steer the speed fit
+DECOY_MIN_STEP = 0.01
+"""Smallest half-width (relative speed) of a decoy window (`decoy_scales`)."""
 FAMILIES = DEFECT_FAULTS
 """The defect families scored."""
 
@@ -79,16 +82,48 @@ def _band_spectrum(y, fs, f_lo, f_hi):
     return sg.squared_envelope_spectrum(y, fs, (f_lo, f_hi), window="hann")
 
 
+_CONTEXT_BINS = 50  # the local median's half-width, as `signal.prominence_db`'s default
+_EXCLUDE_BINS = 3  # bins around the peak left out of it, as `signal.prominence_db`'s default
+
+
+@functools.partial(jax.jit, static_argnames=("n_bins",))
+def _local_medians(spectrum, n_bins: int):
+    """For each peak bin k < `n_bins`, the local median `signal.prominence_db` divides by
+    (the same window, shifted to stay inside the spectrum, without the DC bin and the bins
+    within `_EXCLUDE_BINS` of k): computed once per bin instead of once per line read."""
+    n = spectrum.shape[-1]
+    width = min(2 * _CONTEXT_BINS + 1, n)
+    k = jnp.arange(n_bins)[:, None]
+    idx = jnp.clip(k - _CONTEXT_BINS, 0, n - width) + jnp.arange(width)[None, :]
+    keep = (jnp.abs(idx - k) > _EXCLUDE_BINS) & (idx > 0)
+    return jax.vmap(sg._masked_median)(spectrum[idx], keep)
+
+
 @jax.jit
-def _read_lines(freqs, spectrum, nominal_hz, search_hz):
-    """Interpolated frequency and prominence (dB) of the line nearest each of `nominal_hz`."""
+def _read_lines(freqs, spectrum, background, nominal_hz, search_hz):
+    """Interpolated frequency and prominence (dB) of the line nearest each of `nominal_hz`:
+    `signal.line_amplitude` and `signal.prominence_db` (Hann window, `_MAX_BINS`), with the
+    local medians `background` of `_local_medians`."""
 
     def one(f):
-        hz, _ = sg.line_amplitude(freqs, spectrum, f, search_hz, window="hann", max_bins=_MAX_BINS)
-        prom = sg.prominence_db(freqs, spectrum, f, search_hz, window="hann", max_bins=_MAX_BINS)
+        k = sg._peak_bin(freqs, spectrum, f, search_hz, _MAX_BINS)
+        hz, amp = sg._refine(freqs, spectrum, k, "hann")
+        prom = (20.0 / jnp.log(10.0)) * (sg._safe_log(amp) - sg._safe_log(background[k]))
         return hz, prom
 
     return jax.vmap(one)(nominal_hz)
+
+
+def _read_all(freqs, spectrum, nominal: np.ndarray, df: float):
+    """`_read_lines` at every frequency of `nominal` (Hz, any shape), as NumPy arrays."""
+    n = int(spectrum.shape[-1])
+    top = int(math.ceil(float(nominal.max()) / df)) + _MAX_BINS + 2
+    n_bins = min(n, 2 ** max(10, math.ceil(math.log2(top + 1))))  # few sizes compile
+    background = _local_medians(spectrum, n_bins)
+    hz, prom = _read_lines(
+        freqs, spectrum, background, jnp.asarray(nominal.ravel()), _SEARCH_BINS * df
+    )
+    return np.asarray(hz).reshape(nominal.shape), np.asarray(prom).reshape(nominal.shape)
 
 
 class Reading(NamedTuple):
@@ -100,6 +135,7 @@ class Reading(NamedTuple):
     family_rpm: dict[str, float]
     lines: dict[str, list[Line]]  # family (and "shaft") -> lines at its best speed
     shaft_rpm: float | None  # speed of the shaft lines, where visible
+    ceiling: dict[str, float]  # family -> its evidence's best over the decoy windows (dB)
 
 
 def _family_evidence(strength: np.ndarray) -> np.ndarray:
@@ -140,6 +176,49 @@ def _grid(rpm: float, tolerance: float, top_hz_per_rpm: float, df: float) -> np.
     return rpm * np.linspace(1.0 - tolerance, 1.0 + tolerance, n)
 
 
+def _evidence_over_grid(score, family, weight, order, name, n_harmonics) -> np.ndarray:
+    """A family's evidence at each speed of a grid (rows of `score`, dB per line spec)."""
+    strength = np.stack(
+        [
+            score[..., sel] @ weight[sel] / weight[sel].sum()
+            for k in range(1, n_harmonics + 1)
+            for sel in [(family == name) & (order == k)]
+        ],
+        axis=-1,
+    )
+    return _family_evidence(strength)
+
+
+def decoy_scales(tolerance: float, n_harmonics: int) -> np.ndarray:
+    """Speed factors of the decoy windows: `1 +- (2 j + 3) * max(tolerance, DECOY_MIN_STEP)`
+    for j = 0, 1, ..., within `1 +- 1 / (n_harmonics + 1)` (so that no decoy's harmonic of
+    order `<= n_harmonics` can fall on a harmonic of its own family's true line)."""
+    step = max(float(tolerance), DECOY_MIN_STEP)
+    span = 1.0 / (n_harmonics + 1.0)
+    offsets = step * (2.0 * np.arange(64) + 3.0)
+    offsets = offsets[offsets + step <= span]
+    return np.sort(np.concatenate([1.0 - offsets, 1.0 + offsets]))
+
+
+def _clashes(hz_per_rpm, family, weight, scales, grid, df) -> dict[str, np.ndarray]:
+    """Per family, per decoy scale: does any of the family's harmonics, over the decoy
+    window's speeds, come within a bin of a harmonic any family predicts at the true speeds?
+    (Sidebands weigh a quarter and are left out of the test; shaft harmonics are masked
+    where visible.)"""
+    lo, hi = grid.min(), grid.max()
+    main = np.isin(family, FAMILIES) & (weight == 1.0)
+    t_lo = hz_per_rpm[main] * lo - df  # every predicted harmonic's range (Hz)
+    t_hi = hz_per_rpm[main] * hi + df
+    out = {}
+    for name in FAMILIES:
+        own = hz_per_rpm[(family == name) & (weight == 1.0)]
+        d_lo = own[None, :, None] * scales[:, None, None] * lo  # (decoy, own line, 1)
+        d_hi = own[None, :, None] * scales[:, None, None] * hi
+        overlap = (d_lo <= t_hi[None, None, :]) & (t_lo[None, None, :] <= d_hi)
+        out[name] = overlap.any(axis=(1, 2))
+    return out
+
+
 def read_band(y, fs, rpm, band, tolerance, n_harmonics, method, specs) -> Reading:
     freqs, spectrum = _band_spectrum(y, fs, band[0], band[1])
     df = fs / y.shape[-1]
@@ -148,15 +227,15 @@ def read_band(y, fs, rpm, band, tolerance, n_harmonics, method, specs) -> Readin
     weight = np.array([s.weight for s in specs])
     order = np.array([s.order for s in specs])
     grid = _grid(rpm, tolerance, float(hz_per_rpm.max()), df)
-    nominal = grid[:, None] * hz_per_rpm[None, :]
-    hz, prom = _read_lines(freqs, spectrum, jnp.asarray(nominal.ravel()), _SEARCH_BINS * df)
-    hz = np.asarray(hz).reshape(nominal.shape)
-    prom = np.asarray(prom).reshape(nominal.shape)
+    scales = decoy_scales(tolerance, n_harmonics)
+    speeds = np.concatenate([grid, (scales[:, None] * grid[None, :]).ravel()])
+    nominal = speeds[:, None] * hz_per_rpm[None, :]
+    hz, prom = _read_all(freqs, spectrum, nominal, df)
     score = np.clip(prom, 0.0, None)
 
     # Shaft lines: where visible, fault lines on a shaft harmonic are ambiguous (count 0 dB).
     shaft = np.flatnonzero(family == "shaft")
-    j_shaft = _best_index(score[:, shaft].mean(axis=1))
+    j_shaft = _best_index(score[: grid.size, shaft].mean(axis=1))
     shaft_rpm = None
     if score[j_shaft, shaft].mean() >= SHAFT_VISIBLE_DB:
         shaft_rpm = _fit_rpm(hz[j_shaft, shaft], prom[j_shaft, shaft], hz_per_rpm[shaft], rpm)
@@ -165,17 +244,14 @@ def read_band(y, fs, rpm, band, tolerance, n_harmonics, method, specs) -> Readin
         ambiguous = np.abs(hz - k * fr) <= _MASK_BINS * df + _MASK_FRACTION * k * fr
         score = np.where(ambiguous & np.isin(family, FAMILIES)[None, :], 0.0, score)
 
-    evidence, family_rpm, lines = {}, {}, {}
+    clashes = _clashes(hz_per_rpm, family, weight, scales, grid, df)
+    evidence, family_rpm, lines, ceiling = {}, {}, {}, {}
     for name in FAMILIES:
-        strength = np.stack(
-            [
-                score[:, sel] @ weight[sel] / weight[sel].sum()
-                for k in range(1, n_harmonics + 1)
-                for sel in [(family == name) & (order == k)]
-            ],
-            axis=1,
-        )
-        e = _family_evidence(strength)
+        e_all = _evidence_over_grid(score, family, weight, order, name, n_harmonics)
+        e = e_all[: grid.size]
+        decoys = e_all[grid.size :].reshape(scales.size, grid.size).max(axis=1)
+        decoys = decoys[~clashes[name]]
+        ceiling[name] = float(decoys.max()) if decoys.size else math.nan
         j = _best_index(e)
         cols = np.flatnonzero(family == name)
         evidence[name] = float(e[j])
@@ -186,4 +262,4 @@ def read_band(y, fs, rpm, band, tolerance, n_harmonics, method, specs) -> Readin
     lines["shaft"] = [
         Line(specs[c].name, float(hz[j_shaft, c]), float(prom[j_shaft, c])) for c in shaft
     ]
-    return Reading(method, band, evidence, family_rpm, lines, shaft_rpm)
+    return Reading(method, band, evidence, family_rpm, lines, shaft_rpm, ceiling)

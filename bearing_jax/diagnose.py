@@ -31,7 +31,9 @@ BPFO and its harmonics, and the squared envelope of a band holding two of them h
 BPFO; a fault's impacts excite the structure's resonances far above those harmonics. The outer
 family's evidence is therefore read only in bands starting at `outer_band_min_hz`
 (`VARYING_COMPLIANCE_HARMONICS` BPFO, at most fs/4); where the raw view's band starts lower, the
-raw kurtogram's most impulsive band above that edge is read for the outer family alone.
+raw kurtogram's most impulsive band above that edge is read for the outer family alone, and a
+band starting below the edge is read for it cut to [edge, top] where that is still at least the
+narrowest band wide.
 
 **Evidence.** In a band's squared envelope spectrum (SES, Hann window), each line's prominence
 (dB over the local median, `signal.prominence_db`) is read and clipped at 0 dB, at every speed
@@ -71,6 +73,14 @@ that nothing impulsive is there to be located. Its confidence is therefore divid
 ball faults: K = 6-11, ball evidence 6-9 dB, inside the 0-9 dB of noise) is a "none" of low
 confidence, not a confident one.
 
+**Uncertain.** The call is "uncertain" (`Diagnosis.candidates` the families in contention)
+where two families reach the threshold closer than `COMPETING_DB`, or where none reaches it
+but one stands `NOISE_MARGIN_DB` over its noise ceiling: the same statistic read with every
+line at decoy speeds (`decoy_scales`) where no family predicts a harmonic, the largest over
+those windows and the bands read. Its confidence is that a fault is there:
+`1 - 10 ** (-margin / 10)`, the margin being the best candidate's over the threshold or over
+its ceiling.
+
 **Threshold.** `DEFAULT_THRESHOLD_DB` = 14 dB. The best family's evidence of Gaussian noise
 (white or AR(1)-coloured, amplitude-modulated at fr and 2 fr, or with 19 shaft-harmonic tones
 added; 0.5-20 s at 12 and 48 kHz; 85 records) never exceeded 9.1 dB, and it is 8 dB on the
@@ -93,6 +103,7 @@ from ._diagnosis_lines import FAMILIES, Reading, line_specs, read_band
 from ._diagnosis_lines import SHAFT_LINES as SHAFT_LINES
 from ._diagnosis_lines import SHAFT_VISIBLE_DB as SHAFT_VISIBLE_DB
 from ._diagnosis_lines import Line as Line
+from ._diagnosis_lines import decoy_scales as decoy_scales
 from ._precision import float64_by_default
 from .defects import FAULTS, defect_type
 from .geometry import BearingGeometry, fault_frequencies
@@ -105,6 +116,10 @@ __all__ = [
     "MIN_REVOLUTIONS",
     "MAX_RPM_TOLERANCE",
     "QUIET_KURTOSIS",
+    "CALLS",
+    "COMPETING_DB",
+    "NOISE_MARGIN_DB",
+    "UNCERTAIN",
     "MIN_SAMPLES",
     "VARYING_COMPLIANCE_HARMONICS",
     "SHAFT_LINES",
@@ -112,6 +127,7 @@ __all__ = [
     "Diagnosis",
     "Line",
     "candidate_bands",
+    "decoy_scales",
     "confidence_from_margin",
     "diagnose",
     "diagnose_recording",
@@ -147,6 +163,25 @@ its raw spectrum carries BPFO harmonics 10 dB over the local median up to the 16
 healthy cases of identify/diagnosis_rigs.py); a fault's impacts excite the structure's
 resonances, 2-8 kHz there (20-250 BPFO), 2-6 kHz on CWRU's drive end (19-56 BPFO)."""
 
+UNCERTAIN = "uncertain"
+"""The call where the evidence points at a fault without settling which (`Diagnosis.fault`)."""
+
+CALLS = (*FAULTS, UNCERTAIN)
+"""Every value `Diagnosis.fault` takes."""
+
+COMPETING_DB = 3.0
+"""Two families above the threshold whose evidence lies closer than this (dB) compete: the
+call is "uncertain" between them. 3 dB is where a fault call's confidence,
+`1 - 10 ** (-margin / 10)`, would fall below 0.5."""
+
+NOISE_MARGIN_DB = 2.0
+"""Evidence below the threshold makes the call "uncertain" where it stands this far (dB) over
+its family's noise ceiling (`Diagnosis.noise_ceiling_db`). The ceiling is the largest of the
+same statistic over `decoy_scales` (22 decoy windows at 1 % speed tolerance), so without
+fault lines the evidence exceeds it at all with a chance of about 1 in 23 per family; the
+healthy simulated recordings of identify/diagnosis_rigs.py scatter about 1 dB around their
+ceilings (at most 0.9 dB over them), so 2 dB more is about twice that scatter."""
+
 QUIET_KURTOSIS = 1.0
 """Band kurtosis K at which a "none" keeps half its confidence, `/ (1 + K / QUIET_KURTOSIS)`.
 Gaussian noise gives 0, the healthy CWRU record 97 0.34 (its most impulsive band, either view),
@@ -158,8 +193,11 @@ class Diagnosis(eqx.Module):
     """Result of `diagnose` (plain Python values).
 
     Attributes:
-        fault: "none", "outer", "inner" or "ball".
-        confidence: in [0, 1], from the margin to the nearest alternative (module docstring).
+        fault: "none", "outer", "inner", "ball", or "uncertain": a fault family's evidence
+            stands over the recording's own noise ceiling but below the threshold, or two
+            families above the threshold are too close to tell apart (`candidates`).
+        confidence: in [0, 1], from the margin to the nearest alternative (module docstring);
+            for "uncertain", that the recording holds a fault (one of `candidates`).
         rpm: refined shaft speed (rev/min): the speed whose kinematic frequencies fit the
             diagnosed family's lines (so it absorbs slip); for "none", the speed of the shaft
             lines where they are visible, else the speed given.
@@ -179,6 +217,11 @@ class Diagnosis(eqx.Module):
             Gaussian noise): how impulsive the recording is, whether or not its impacts
             form the lines of a fault.
         family_band: each family's `(view, (f_lo, f_hi))`: where it had its evidence.
+        candidates: the families the call rests on, most evidence first: `(fault,)` for a
+            fault, `()` for "none", and for "uncertain" the families in contention.
+        noise_ceiling_db: each family's noise ceiling (dB), the same statistic as its
+            evidence read at the decoy speeds, in the band where it had its evidence; NaN
+            where no decoy window was free of predicted lines.
     """
 
     fault: str
@@ -196,12 +239,15 @@ class Diagnosis(eqx.Module):
     min_band_hz: float
     kurtosis: float = 0.0
     family_band: dict[str, tuple[str, tuple[float, float]]] = eqx.field(default_factory=dict)
+    candidates: tuple[str, ...] = ()
+    noise_ceiling_db: dict[str, float] = eqx.field(default_factory=dict)
 
     def as_dict(self) -> dict:
         """The JSON form `{fault, confidence, rpm, fs, band_hz, view, evidence_db,
-        threshold_db, family_rpm, bearing, kurtosis, family_band: {family: {view, band_hz}},
-        lines: [{name, hz, prominence_db}]}`, in plain Python numbers rounded for reading
-        (`view` is `method`: "prewhitened" or "raw")."""
+        threshold_db, family_rpm, bearing, kurtosis, candidates, noise_ceiling_db,
+        family_band: {family: {view, band_hz}}, lines: [{name, hz, prominence_db}]}`, in
+        plain Python numbers rounded for reading (`view` is `method`: "prewhitened" or "raw";
+        a NaN noise ceiling is `null`)."""
         return {
             "fault": self.fault,
             "confidence": round(float(self.confidence), 4),
@@ -214,6 +260,11 @@ class Diagnosis(eqx.Module):
             "family_rpm": {k: round(float(v), 2) for k, v in self.family_rpm.items()},
             "bearing": self.bearing,
             "kurtosis": round(float(self.kurtosis), 3),
+            "candidates": list(self.candidates),
+            "noise_ceiling_db": {
+                k: None if math.isnan(v) else round(float(v), 2)
+                for k, v in self.noise_ceiling_db.items()
+            },
             "family_band": {
                 f: {"view": view, "band_hz": [round(float(b), 2) for b in band]}
                 for f, (view, band) in self.family_band.items()
@@ -230,9 +281,13 @@ class Diagnosis(eqx.Module):
 
     @property
     def finding(self) -> str:
-        """The diagnosis in words: "outer-race fault", ..., or "no bearing fault found"."""
+        """The diagnosis in words: "outer-race fault", ..., "no bearing fault found", or
+        "uncertain: outer-race or inner-race fault"."""
         if self.fault == "none":
             return "no bearing fault found"
+        if self.fault == UNCERTAIN:
+            named = " or ".join(defect_type(f).description for f in self.candidates)
+            return f"uncertain: {named} fault"
         return f"{defect_type(self.fault).description} fault"
 
     @property
@@ -333,16 +388,22 @@ def _read_view(
         bands = bands[:1]  # raw bands may hold tones: only the most impulsive one
         if bands[0][0] < outer_min:
             outer_only = [b for b, _, _ in candidate_bands(kurtogram, fs, bw_min, outer_min)[:1]]
+    # A band starting below the edge but reaching well above it is read for the outer family
+    # cut to [edge, top], where it is at least the narrowest band wide.
+    cuts = {(outer_min, b[1]) for b in bands if b[0] < outer_min and b[1] - outer_min >= bw_min}
+    cuts -= set(outer_only)
     readings = []
-    for b in bands + outer_only:
+    for b in bands + outer_only + sorted(cuts):
         r = read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs)
-        keep = (
-            {"outer"}
-            if b in outer_only
-            else set(FAMILIES) - ({"outer"} if b[0] < outer_min else set())
-        )
+        if b in outer_only or b in cuts:
+            keep = {"outer"}
+        else:
+            keep = set(FAMILIES) - ({"outer"} if b[0] < outer_min else set())
         readings.append(
-            r._replace(evidence={f: r.evidence[f] if f in keep else 0.0 for f in FAMILIES})
+            r._replace(
+                evidence={f: r.evidence[f] if f in keep else 0.0 for f in FAMILIES},
+                ceiling={f: r.ceiling[f] if f in keep else math.nan for f in FAMILIES},
+            )
         )
     return readings, candidates[0][1]
 
@@ -497,29 +558,54 @@ def _decide(readings: list[Reading], threshold_db: float, rpm: float, kurtosis: 
     fields it determines."""
     best = {f: max(readings, key=lambda r, f=f: r.evidence[f]) for f in FAMILIES}
     evidence = {f: best[f].evidence[f] for f in FAMILIES}
+    ceiling = {f: _ceiling(readings, f) for f in FAMILIES}
     family_rpm = {f: best[f].family_rpm[f] for f in FAMILIES}
     ranked = sorted(FAMILIES, key=lambda f: -evidence[f])
     top, second = ranked[0], ranked[1]
     reading = best[top]
+    rpm_out = family_rpm[top]
     if evidence[top] >= threshold_db:
-        fault = top
-        margin = min(evidence[top] - evidence[second], evidence[top] - threshold_db)
-        rpm_out = family_rpm[top]
+        competing = [
+            f
+            for f in ranked
+            if evidence[f] >= threshold_db and evidence[top] - evidence[f] < COMPETING_DB
+        ]
+        if len(competing) > 1:
+            fault, candidates = UNCERTAIN, tuple(competing)
+            margin = evidence[top] - threshold_db
+        else:
+            fault, candidates = top, (top,)
+            margin = min(evidence[top] - evidence[second], evidence[top] - threshold_db)
     else:
-        fault = "none"
-        margin = threshold_db - evidence[top]
-        rpm_out = reading.shaft_rpm if reading.shaft_rpm is not None else rpm
+        above = [f for f in ranked if evidence[f] - ceiling[f] >= NOISE_MARGIN_DB]
+        if above:
+            fault, candidates = UNCERTAIN, tuple(above)
+            margin = evidence[above[0]] - ceiling[above[0]]
+        else:
+            fault, candidates = "none", ()
+            margin = threshold_db - evidence[top]
+            rpm_out = reading.shaft_rpm if reading.shaft_rpm is not None else rpm
     return dict(
         fault=fault,
+        candidates=candidates,
         confidence=confidence_from_margin(margin, fault, kurtosis),
         rpm=float(rpm_out),
         band_hz=(float(reading.band_hz[0]), float(reading.band_hz[1])),
         lines=tuple(line for f in (*ranked, "shaft") for line in reading.lines[f]),
         evidence_db=evidence,
+        noise_ceiling_db=ceiling,
         family_rpm=family_rpm,
         method=reading.method,
         family_band={f: (best[f].method, tuple(map(float, best[f].band_hz))) for f in FAMILIES},
     )
+
+
+def _ceiling(readings: list[Reading], family: str) -> float:
+    """A family's noise ceiling: its decoy statistic's best over every view and band read (as
+    its evidence is its best over them); NaN where no band had a decoy window free of
+    predicted lines (it then never makes a call "uncertain")."""
+    values = [r.ceiling[family] for r in readings if not math.isnan(r.ceiling[family])]
+    return max(values) if values else math.nan
 
 
 def diagnose_recording(

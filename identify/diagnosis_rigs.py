@@ -8,7 +8,10 @@ ZA-2115), a fault (none, outer, inner, ball; cycled), a speed of 600-1800 rpm, a
 of 12-100 kHz, a housing resonator of 2-8 kHz (below 0.4 fs) that carries the impacts, 1 % cage
 slip, and white sensor noise at 10, 0 or -5 dB SNR. `diagnose` then gets the signal, the rate,
 the nominal speed and the right bearing, with its defaults. The table lists every call, the
-summary how often a fault is named right, and, by confidence, how often a call is right.
+summary how often a fault is named right, and, by confidence, how often a call that names a
+fault or "none" is right, next to the mean confidence of those calls (a calibrated confidence
+is right about that often). An "uncertain" call names no fault: it is counted apart, with
+whether the true fault is among its candidates, and never as a wrong call.
 
 The SNR is that of a faulty bearing of the rig: a faulty recording's noise is `SNR` dB below its
 own power, a healthy recording's the same as the outer-race fault of that case's size would get
@@ -26,6 +29,9 @@ calibration.
     .venv/bin/python identify/diagnosis_rigs.py --out /tmp/dr              # 48 recordings
     .venv/bin/python identify/diagnosis_rigs.py --quick --out /tmp/dr      # 8, a smoke test
     .venv/bin/python identify/diagnosis_rigs.py --cases 96 --out /tmp/dr   # the first 96
+    .venv/bin/python identify/diagnosis_rigs.py --recordings /tmp/rec --out /tmp/dr
+
+(`--recordings` keeps the simulated recordings, most of the study's time, for later runs.)
 
 Writes `diagnosis_rigs.md` and `diagnosis_rigs.json`, with `--readme` also the section of that
 name in identify/README.md; progress goes to stderr.
@@ -42,7 +48,7 @@ import numpy as np
 
 import bearing_jax as bj
 from bearing_jax.data import load_recording
-from bearing_jax.diagnose import diagnose_recording
+from bearing_jax.diagnose import UNCERTAIN, diagnose_recording
 from bearing_jax.records import make_defect
 
 BEARINGS = ("6205", "6203", "MFPT", "KAt-6203", "UER204", "ZA-2115")
@@ -56,7 +62,7 @@ SLIP_RMS = 0.01
 WIDTH_MM = (0.2, 0.6)
 DEPTH_UM = (2.0, 6.0)
 DURATION_S = 2.0
-CONFIDENCE_BINS = (0.0, 0.25, 0.5, 0.75, 0.9, 1.0)
+CONFIDENCE_BINS = (0.0, 0.5, 0.7, 0.9, 1.0)
 CWRU_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cwru"
 REFERENCE_FAULT = "outer"  # the fault whose power sets a healthy recording's noise
 OWN_SNR_DB = 10.0  # the second group: healthy recordings 10 dB over their own vibration
@@ -121,15 +127,40 @@ def recording(case: dict) -> np.ndarray:
     return np.asarray(bj.add_sensor_noise(x, rms=rms, seed=case["seed"]))
 
 
-def run_case(case: dict) -> dict:
-    t0 = time.perf_counter()
+def cached_recording(case: dict, folder: Path | None) -> np.ndarray:
+    """`recording(case)`, kept in `folder` (a `.npy` file named by the case, its noise and its
+    seed) where one is given, and read back from there on a later run."""
+    if folder is None:
+        return recording(case)
+    path = folder / f"case{case['case']}_{case['noise_of']}_{case['seed']}.npy"
+    if path.is_file():
+        return np.load(path)
     x = recording(case)
+    folder.mkdir(parents=True, exist_ok=True)
+    np.save(path, x)
+    return x
+
+
+def _call(d, truth: str) -> dict:
+    """A diagnosis' call, and whether it is right: the fault named, or for "uncertain" the
+    truth among its candidates (`in_candidates`; never counted as named right)."""
+    return {
+        "called": d.fault,
+        "candidates": list(d.candidates),
+        "confidence": float(d.confidence),
+        "right": d.fault == truth,
+        "in_candidates": d.fault == UNCERTAIN and truth in d.candidates,
+        "noise_ceiling_db": {k: float(v) for k, v in d.noise_ceiling_db.items()},
+    }
+
+
+def run_case(case: dict, folder: Path | None = None) -> dict:
+    t0 = time.perf_counter()
+    x = cached_recording(case, folder)
     d = bj.diagnose(x, case["fs"], case["rpm"], bearing=case["bearing"])
     return {
         **case,
-        "called": d.fault,
-        "confidence": float(d.confidence),
-        "right": d.fault == case["fault"],
+        **_call(d, case["fault"]),
         "evidence_db": {k: float(v) for k, v in d.evidence_db.items()},
         "kurtosis": float(d.kurtosis),
         "view": d.method,
@@ -152,9 +183,7 @@ def run_cwru(folder: Path) -> list[dict]:
                 "fault": fault,
                 "diameter_in": rec.info.get("diameter_in"),
                 "fs": rec.fs,
-                "called": d.fault,
-                "confidence": float(d.confidence),
-                "right": d.fault == fault,
+                **_call(d, fault),
                 "evidence_db": {k: float(v) for k, v in d.evidence_db.items()},
                 "kurtosis": float(d.kurtosis),
                 "view": d.method,
@@ -166,21 +195,35 @@ def run_cwru(folder: Path) -> list[dict]:
 
 
 def calibration(results: list[dict]) -> list[dict]:
-    """Per confidence bin: calls, right calls."""
+    """Per confidence bin of the calls that name a fault or "none": calls, right calls, their
+    mean confidence. The "uncertain" calls are counted apart (`uncertain_summary`)."""
+    decided = [r for r in results if r["called"] != UNCERTAIN]
     rows = []
     for lo, hi in zip(CONFIDENCE_BINS[:-1], CONFIDENCE_BINS[1:], strict=True):
         inside = [
             r
-            for r in results
+            for r in decided
             if lo <= r["confidence"] < hi or (hi == 1.0 and r["confidence"] == 1.0)
         ]
         right = sum(r["right"] for r in inside)
-        rows.append({"lo": lo, "hi": hi, "calls": len(inside), "right": right})
+        mean = float(np.mean([r["confidence"] for r in inside])) if inside else float("nan")
+        rows.append({"lo": lo, "hi": hi, "calls": len(inside), "right": right, "mean": mean})
     return rows
 
 
+def uncertain_summary(results: list[dict]) -> dict:
+    """The "uncertain" calls: how many, how many hold the truth among their candidates, how
+    many are of healthy bearings."""
+    mine = [r for r in results if r["called"] == UNCERTAIN]
+    return {
+        "calls": len(mine),
+        "in_candidates": sum(r["in_candidates"] for r in mine),
+        "healthy": sum(r["fault"] == "none" for r in mine),
+    }
+
+
 def _summary(results: list[dict], faults) -> list[str]:
-    lines = ["", "| fault | recordings | named right |", "|---|---|---|"]
+    lines = ["", "| fault | recordings | named right | uncertain |", "|---|---|---|---|"]
     groups = [(f, None) for f in faults]
     if any(r.get("noise_of") == "own" for r in results):
         groups = [(f, n) for f in faults for n in (("outer", "own") if f == "none" else (None,))]
@@ -188,17 +231,44 @@ def _summary(results: list[dict], faults) -> list[str]:
         mine = [r for r in results if r["fault"] == fault]
         mine = [r for r in mine if noise is None or r.get("noise_of") == noise]
         label = fault if noise is None else f"{fault} (noise of {noise})"
-        lines.append(f"| {label} | {len(mine)} | {sum(r['right'] for r in mine)} |")
-    lines += ["", "| confidence | calls | right |", "|---|---|---|"]
+        unsure = sum(r["called"] == UNCERTAIN for r in mine)
+        lines.append(f"| {label} | {len(mine)} | {sum(r['right'] for r in mine)} | {unsure} |")
+    lines += [
+        "",
+        "| confidence | calls | right | right, fraction | mean confidence |",
+        "|---|---|---|---|---|",
+    ]
     for row in calibration(results):
-        lines.append(f"| {row['lo']:g}-{row['hi']:g} | {row['calls']} | {row['right']} |")
-    wrong = sum(not r["right"] and r["confidence"] > 0.5 for r in results)
+        frac = f"{row['right'] / row['calls']:.2f}" if row["calls"] else "-"
+        mean = f"{row['mean']:.2f}" if row["calls"] else "-"
+        lines.append(
+            f"| {row['lo']:g}-{row['hi']:g} | {row['calls']} | {row['right']} | {frac} | {mean} |"
+        )
+    u = uncertain_summary(results)
+    wrong = sum(
+        not r["right"] and r["called"] != UNCERTAIN and r["confidence"] > 0.5 for r in results
+    )
     right = sum(r["right"] for r in results)
     return [
         *lines,
         "",
+        f'{u["calls"]} "uncertain" call(s): the true fault among the candidates in '
+        f"{u['in_candidates']}, {u['healthy']} of a healthy bearing.",
+        "",
         f"{right} of {len(results)} named right; {wrong} wrong call(s) above confidence 0.5.",
     ]
+
+
+def _right(r: dict) -> str:
+    if r["called"] == UNCERTAIN:
+        return "among the candidates" if r["in_candidates"] else "not among them"
+    return "yes" if r["right"] else "**no**"
+
+
+def _called(r: dict) -> str:
+    if r["called"] == UNCERTAIN:
+        return f"uncertain ({', '.join(r['candidates'])})"
+    return r["called"]
 
 
 def _cwru_markdown(results: list[dict]) -> list[str]:
@@ -207,16 +277,18 @@ def _cwru_markdown(results: list[dict]) -> list[str]:
             str(r["record"]),
             f"{r['fs'] / 1e3:.0f}",
             r["fault"] + (f' {r["diameter_in"]:.3f}"' if r["diameter_in"] else ""),
-            r["called"],
+            _called(r),
             f"{r['confidence']:.2f}",
             ", ".join(f"{v:.1f}" for v in r["evidence_db"].values()),
+            ", ".join(f"{v:.1f}" for v in r["noise_ceiling_db"].values()),
             f"{r['kurtosis']:.2f}",
-            "yes" if r["right"] else "**no**",
+            _right(r),
         ]
         for r in results
     ]
     columns = ["record", "fs kHz", "fault", "called", "confidence",
-               "evidence outer, inner, ball dB", "kurtosis", "right"]  # fmt: skip
+               "evidence outer, inner, ball dB", "noise ceiling dB", "kurtosis",
+               "right"]  # fmt: skip
     lines = ["", "### CWRU records", ""] + _study.table(columns, rows)
     return lines + _summary(results, FAULTS)
 
@@ -232,9 +304,9 @@ def markdown(results: list[dict], info: dict, cwru: list[dict] | None = None) ->
             f"{r['snr_db']:g}",
             r.get("noise_of", REFERENCE_FAULT) if r["fault"] == "none" else "",
             r["fault"],
-            r["called"],
+            _called(r),
             f"{r['confidence']:.2f}",
-            "yes" if r["right"] else "**no**",
+            _right(r),
         ]
         for r in results
     ]
@@ -252,13 +324,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cases", type=int, default=None, help="number of recordings (default 48)")
     p.add_argument("--seed", type=int, default=_study.DEFAULT_SEED, help="seed of the draw")
     p.add_argument("--data", type=Path, default=CWRU_DIR, help="folder of CWRU records")
+    p.add_argument(
+        "--recordings",
+        type=Path,
+        default=None,
+        help="folder keeping the simulated recordings, read back on a later run",
+    )
     args = p.parse_args(argv)
     n = args.cases or (8 if args.quick else 48)
     info = _study.machine()
     results = []
     cases = draw_cases(n, args.seed)
     for case in cases + own_noise_cases(cases):
-        result = run_case(case)
+        result = run_case(case, args.recordings)
         results.append(result)
         _study.log(
             f"case {case['case']}/{n}: {case['bearing']} {case['fault']} at {case['rpm']:.0f} rpm,"

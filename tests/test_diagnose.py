@@ -15,12 +15,17 @@ import numpy as np
 import pytest
 
 import bearing_jax as bj
+from bearing_jax._diagnosis_lines import Reading
 from bearing_jax.data import Recording, load_recording
 from bearing_jax.diagnose import (
+    COMPETING_DB,
     DEFAULT_THRESHOLD_DB,
+    NOISE_MARGIN_DB,
+    UNCERTAIN,
     Diagnosis,
     Line,
     confidence_from_margin,
+    decoy_scales,
     diagnose,
     diagnose_recording,
     fault_harmonics,
@@ -50,7 +55,8 @@ EXPECTED = {
 }
 JSON_KEYS = {
     "fault", "confidence", "rpm", "fs", "band_hz", "lines", "view", "evidence_db",
-    "threshold_db", "family_rpm", "bearing", "kurtosis", "family_band",
+    "threshold_db", "family_rpm", "bearing", "kurtosis", "family_band", "candidates",
+    "noise_ceiling_db",
 }  # fmt: skip
 CLI_JSON_KEYS = JSON_KEYS | {"recording", "warnings", "geometry"}
 
@@ -130,6 +136,10 @@ def test_white_noise_is_none():
     assert max(d.evidence_db.values()) < DEFAULT_THRESHOLD_DB
     assert 0.5 < d.confidence <= 1.0
     assert abs(d.kurtosis) < 0.3  # Gaussian noise: 0 within its estimate's scatter
+    # Under its noise ceilings: no candidates.
+    assert d.candidates == ()
+    ceilings = d.noise_ceiling_db
+    assert all(d.evidence_db[f] < ceilings[f] + NOISE_MARGIN_DB for f in ceilings)
 
 
 def test_impacts_without_fault_lines_are_an_unsure_none():
@@ -144,6 +154,93 @@ def test_impacts_without_fault_lines_are_an_unsure_none():
     assert confidence_from_margin(6.0, "none", d.kurtosis) < 0.5 * confidence_from_margin(6.0)
     # A fault call's confidence is its margin's alone.
     assert confidence_from_margin(6.0, "outer", 10.0) == confidence_from_margin(6.0)
+
+
+def test_faint_lines_over_the_noise_ceiling_are_uncertain(tmp_path, capsys):
+    # Outer-race impacts in noise 5 times their rms: the BPFO lines stand over the
+    # recording's own noise ceiling (the same statistic at decoy speeds) but below the
+    # threshold. The call says so, with the outer race as its candidate, in the result, the
+    # text and the JSON of the CLI (exit 0: a diagnosis was made).
+    x = impacts(FREQS["bpfo"], duration=2.0, noise=5.0, seed=2)
+    d = diagnose(x, FS, RPM)
+    e, c = d.evidence_db["outer"], d.noise_ceiling_db["outer"]
+    assert c + NOISE_MARGIN_DB <= e < DEFAULT_THRESHOLD_DB, (e, c)
+    assert d.fault == UNCERTAIN and d.candidates == ("outer",)
+    assert d.finding == "uncertain: outer-race fault"
+    assert d.confidence == pytest.approx(confidence_from_margin(e - c))
+    np.savez(tmp_path / "faint.npz", signal=x, fs=FS, rpm=RPM)
+    assert cli(["diagnose", str(tmp_path / "faint.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "uncertain: outer-race fault, confidence" in out and "ceiling     outer" in out
+    assert cli(["diagnose", str(tmp_path / "faint.npz"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["fault"] == "uncertain" and out["candidates"] == ["outer"]
+    assert out["noise_ceiling_db"]["outer"] == pytest.approx(c, abs=0.01)
+
+
+def _reading(evidence, ceiling):
+    lines = {f: [] for f in (*evidence, "shaft")}
+    rpms = {f: RPM for f in evidence}
+    return Reading("raw", (2000.0, 4000.0), evidence, rpms, lines, None, ceiling)
+
+
+@pytest.mark.parametrize(
+    "evidence, ceiling, fault, candidates, margin",
+    [
+        # Two families over the threshold, closer than COMPETING_DB: uncertain between them;
+        # the confidence is that a fault is there (the best over the threshold).
+        ((20.0, 18.5, 5.0), (8.0, 8.0, 8.0), UNCERTAIN, ("outer", "inner"), 6.0),
+        # Apart by COMPETING_DB or more: the stronger, its margin to the second.
+        ((20.0, 20.0 - COMPETING_DB, 5.0), (8.0, 8.0, 8.0), "outer", ("outer",), COMPETING_DB),
+        # Under the threshold, NOISE_MARGIN_DB or more over the ceiling: uncertain.
+        ((5.0, 11.0, 9.0), (8.0, 8.0, 6.0), UNCERTAIN, ("inner", "ball"), 3.0),
+        # Under the threshold and within NOISE_MARGIN_DB of the ceilings: none.
+        ((9.0, 6.0, 5.0), (8.0, 5.0, 6.0), "none", (), DEFAULT_THRESHOLD_DB - 9.0),
+    ],
+)
+def test_uncertain_decisions(evidence, ceiling, fault, candidates, margin):
+    from bearing_jax.diagnose import _decide
+
+    names = ("outer", "inner", "ball")
+    r = _reading(dict(zip(names, evidence, strict=True)), dict(zip(names, ceiling, strict=True)))
+    out = _decide([r], DEFAULT_THRESHOLD_DB, RPM, 0.0)
+    assert (out["fault"], out["candidates"]) == (fault, candidates)
+    assert out["confidence"] == pytest.approx(confidence_from_margin(margin))
+
+
+def test_decoy_windows_clear_of_the_true_speeds():
+    # 11 windows a side at 1 % tolerance, none overlapping the searched +-1 %, and none where
+    # a harmonic of order <= 3 falls on another harmonic of its family (1 +- 1/4).
+    s = decoy_scales(0.01, 3)
+    assert s.size == 22 and np.all(np.abs(s - 1.0) >= 0.03 - 1e-12)
+    assert np.all(np.abs(s - 1.0) + 0.01 <= 0.25 + 1e-12)
+    assert decoy_scales(0.1, 3).size == 0  # no room at 10 %: no ceiling, never uncertain
+
+
+def test_calibration_table_counts_uncertain_calls_apart():
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "identify"))
+    import diagnosis_rigs as study
+
+    def call(fault, called, confidence, candidates=()):
+        return {"fault": fault, "called": called, "confidence": confidence,
+                "right": fault == called, "candidates": list(candidates),
+                "in_candidates": called == UNCERTAIN and fault in candidates}  # fmt: skip
+
+    results = [
+        call("outer", "outer", 0.95), call("inner", "inner", 0.92), call("none", "outer", 0.6),
+        call("ball", "ball", 0.55), call("ball", UNCERTAIN, 0.8, ["inner", "ball"]),
+        call("none", UNCERTAIN, 0.3, ["outer"]), call("inner", "none", 0.1),
+    ]  # fmt: skip
+    rows = {(r["lo"], r["hi"]): r for r in study.calibration(results)}
+    assert (rows[0.9, 1.0]["calls"], rows[0.9, 1.0]["right"]) == (2, 2)
+    assert rows[0.9, 1.0]["mean"] == pytest.approx(0.935)
+    assert (rows[0.5, 0.7]["calls"], rows[0.5, 0.7]["right"]) == (2, 1)
+    assert (rows[0.0, 0.5]["calls"], rows[0.0, 0.5]["right"]) == (1, 0)
+    assert study.uncertain_summary(results) == {"calls": 2, "in_candidates": 1, "healthy": 1}
+    text = "\n".join(study._summary(results, study.FAULTS))
+    assert "1 wrong call(s) above confidence 0.5" in text  # "uncertain" is never a wrong call
 
 
 def test_scale_free_and_json_form():
@@ -255,10 +352,12 @@ def test_every_cwru_record_is_classified_right(cwru):
         assert abs(d.rpm / rec.rpm - 1.0) <= 0.0101
         assert d.fs == rec.fs
         assert 0.0 <= d.band_hz[0] < d.band_hz[1] <= rec.fs / 2
-    # The others (the ball faults 222, 223, 226): never a wrong call above confidence 0.5.
+    # The others (the ball faults 222, 223, 226): never a wrong fault named above confidence
+    # 0.5 ("uncertain" names none).
     for r, (rec, d) in cwru.items():
         if r not in EXPECTED:
-            assert d.fault == rec.info["fault"] or d.confidence <= 0.5, (r, d.fault, d.confidence)
+            named = d.fault not in (rec.info["fault"], UNCERTAIN)
+            assert not named or d.confidence <= 0.5, (r, d.fault, d.confidence)
 
 
 @pytest.mark.parametrize(

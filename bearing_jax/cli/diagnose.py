@@ -4,8 +4,8 @@ Says which bearing fault (none, outer, inner, ball) one vibration channel shows:
 band, squared envelope spectrum of the raw and the cepstrally pre-whitened signal, and the
 strength of each fault family's lines over a search of the shaft speed
 (`bearing_jax.diagnose.diagnose`). Prints a table, or with `--json` exactly one JSON object
-`{fault, confidence, rpm, fs, band_hz, view, evidence_db, threshold_db, family_band,
-kurtosis, ..., lines: [{name, hz, prominence_db}], recording: {file,
+`{fault, candidates, confidence, rpm, fs, band_hz, view, evidence_db, threshold_db,
+noise_ceiling_db, family_band, kurtosis, ..., lines: [{name, hz, prominence_db}], recording: {file,
 record, variable, channel, fs, fs_source, rpm, rpm_source, units, samples}, warnings: [...]}`
 on stdout. Messages go to stderr: which variable gave the signal, fs and rpm of a file of any
 layout, and a warning where --fs or --rpm departs from the file's or the CWRU catalog's (also
@@ -34,8 +34,9 @@ EPILOG = (
     "Files: CWRU .mat (fs from the record number); .mat of any layout, v7.3 included, and .npz "
     "(--variable, else the only numeric array; fs and rpm from --fs/--rpm, --fs-variable/"
     "--rpm-variable/--shaft-hz-variable, else variables named fs, sr, rpm, ...); .wav; "
-    ".csv/.txt (--channel picks a column; needs --fs). Exit codes: 0 diagnosed (whatever the "
-    "fault), 2 bad file or option."
+    ".csv/.txt (--channel picks a column; needs --fs). Exit codes: 0 diagnosed, whatever the "
+    "call (none, outer, inner, ball or uncertain: read it from the output), 2 bad file or "
+    "option."
 )
 
 
@@ -116,6 +117,8 @@ def _print_table(file: str, recording, diagnosis) -> None:
     print(f"  band        {lo:.0f}-{hi:.0f} Hz of the {diagnosis.view}")
     evidence = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.evidence_db.items())
     print(f"  evidence    {evidence} dB (threshold {diagnosis.threshold_db:g} dB)")
+    ceiling = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.noise_ceiling_db.items())
+    print(f"  ceiling     {ceiling} dB (the recording's own noise, at decoy speeds)")
     print(f"  kurtosis    {diagnosis.kurtosis:.2f} (most impulsive band; 0 for Gaussian noise)")
     print(f"  {'line':<12} {'Hz':>9} {'prominence (dB)':>16}")
     for line in diagnosis.lines:

@@ -15,7 +15,7 @@ import os
 import numpy as np
 from jax.typing import ArrayLike
 
-from ..defects import AbstractDefect, defect_type
+from ..defects import DEFECT_FAULTS, AbstractDefect, defect_type
 from ..diagnose import SHAFT_LINES, Diagnosis, Line, kurtogram_levels, view_signal
 from ..signal import fast_kurtogram, squared_envelope_spectrum
 from ._common import agg_figure, checked_positive, checked_signal, label_line, plot_waveform, save
@@ -30,8 +30,9 @@ _EXTRA_LEVELS = 2  # kurtogram levels shown beyond the deepest the diagnosis use
 
 
 def _shown_family(diagnosis: Diagnosis) -> type[AbstractDefect]:
-    """The diagnosed family, or for "none" the family with the most evidence."""
-    if diagnosis.fault != "none":
+    """The diagnosed family, or for "none" and "uncertain" the family with the most
+    evidence."""
+    if diagnosis.fault in DEFECT_FAULTS:
         return defect_type(diagnosis.fault)
     return defect_type(max(diagnosis.evidence_db, key=diagnosis.evidence_db.get))
 
