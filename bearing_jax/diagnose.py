@@ -178,9 +178,9 @@ NOISE_MARGIN_DB = 2.0
 """Evidence below the threshold makes the call "uncertain" where it stands this far (dB) over
 its family's noise ceiling (`Diagnosis.noise_ceiling_db`). The ceiling is the largest of the
 same statistic over `decoy_scales` (22 decoy windows at 1 % speed tolerance), so without
-fault lines the evidence exceeds it at all with a chance of about 1 in 23 per family; the
-healthy simulated recordings of identify/diagnosis_rigs.py scatter about 1 dB around their
-ceilings (at most 0.9 dB over them), so 2 dB more is about twice that scatter."""
+fault lines the evidence exceeds it at all with a chance of about 1 in 23 per family; the 24
+healthy simulated recordings of identify/diagnosis_rigs.py lie from 2.8 dB below to 2.1 dB over
+their ceilings, all but one within 0.9 dB over (docs/diagnosis.md)."""
 
 QUIET_KURTOSIS = 1.0
 """Band kurtosis K at which a "none" keeps half its confidence, `/ (1 + K / QUIET_KURTOSIS)`.
