@@ -546,7 +546,8 @@ def diagnose(
 def confidence_from_margin(margin_db: float, fault: str = "outer", kurtosis: float = 0.0) -> float:
     """The confidence of a call (module docstring): `1 - 10 ** (-margin_db / 10)`, clipped to
     [0, 1]; for "none" divided by `1 + kurtosis / QUIET_KURTOSIS` (kurtosis clipped at 0), since
-    an impulsive recording without fault lines may hold a fault whose lines are smeared."""
+    an impulsive recording without fault lines may hold a fault whose lines are smeared. A
+    fault's and an "uncertain" call's confidence is the margin's alone."""
     c = float(np.clip(1.0 - 10.0 ** (-margin_db / 10.0), 0.0, 1.0))
     if fault == "none":
         c /= 1.0 + max(float(kurtosis), 0.0) / QUIET_KURTOSIS
