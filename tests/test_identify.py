@@ -363,6 +363,40 @@ def test_cli_identify_std_method_reaches_the_fit(tmp_path, capsys, recording, mo
     assert "--std" in capsys.readouterr().err
 
 
+def test_cli_identify_warns_where_the_diagnosis_is_uncertain_about_another_fault(
+    tmp_path, capsys, recording, monkeypatch
+):
+    # An "uncertain" diagnosis is no reason to refuse, but where its candidates leave out the
+    # fault asked for, the user is told before the fit.
+    import types
+
+    import bearing_jax.identify as identify_package
+
+    diagnose_module = importlib.import_module("bearing_jax.diagnose")
+
+    path = tmp_path / "outer.npz"
+    np.savez(path, signal=recording, fs=FS, rpm=RPM)
+
+    def uncertain(candidates):
+        found = types.SimpleNamespace(
+            fault=diagnose_module.UNCERTAIN, candidates=candidates, confidence=0.57, rpm=RPM
+        )
+        return lambda *args, **kwargs: found
+
+    def capture(*args, **kwargs):
+        raise ValueError("captured")
+
+    monkeypatch.setattr(identify_package, "identify", capture)
+    argv = ["identify", str(path), "--fault", "outer", "-q"]
+    monkeypatch.setattr(diagnose_module, "diagnose", uncertain(("inner",)))
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "uncertain and points to inner, not outer" in err and "captured" in err
+    monkeypatch.setattr(diagnose_module, "diagnose", uncertain(("outer", "inner")))
+    assert main(argv) == 2
+    assert "uncertain" not in capsys.readouterr().err
+
+
 def test_cli_identify_follows_the_cwru_catalog(tmp_path, capsys, recording):
     # Before any fitting: a record the catalog lists as a ball fault, a healthy bearing or the
     # other race is refused.

@@ -151,7 +151,7 @@ def _load(args: argparse.Namespace):
 
 def _check_diagnosis(args, recording, rpm: float, geometry) -> float:
     """Refuse a fault the diagnosis contradicts; return the speed it refines from the lines."""
-    from ..diagnose import diagnose
+    from ..diagnose import UNCERTAIN, diagnose
 
     found = diagnose(recording.signal, recording.fs, rpm, bearing=geometry)
     if (
@@ -163,6 +163,13 @@ def _check_diagnosis(args, recording, rpm: float, geometry) -> float:
             f"the diagnosis finds {_fault_phrase(found.fault)} (confidence "
             f"{found.confidence:.2f}), not {args.fault}: fitting would size the wrong "
             "defect (pass --force to fit anyway)"
+        )
+    if found.fault == UNCERTAIN and args.fault not in found.candidates:
+        named = " or ".join(found.candidates)
+        common.note(
+            f"warning: the diagnosis is uncertain and points to {named}, not {args.fault}: "
+            "the fit sizes the fault asked for",
+            quiet=False,
         )
     return found.rpm
 
