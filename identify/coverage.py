@@ -1,10 +1,10 @@
 """Coverage of the reported std: how often |estimate - truth| <= 2 std over seeded synthetic fits.
 
 Each case is a recording simulated with a known defect and fitted back with `identify`; the
-fit reports both the Laplace std (`Identification.laplace_std`) and the parametric bootstrap's
-(the study fits with `IdentifyOptions(std=BootstrapStd())`, whose std
-is never below the Laplace one), so one fit measures both. The draw (case k depends only on the
-seed and k) cycles through
+study fits with `IdentifyOptions(std=ProfileStd(bootstrap=BootstrapStd()))`, so one fit reports
+the three stds (`Identification.std_parts`): the Laplace std, the parametric bootstrap's (never
+below the Laplace one) and the reported one, the largest of them and the loss profile's. The
+draw (case k depends only on the seed and k) cycles through
 
 - the race (outer, inner) and the sample rate (12, 48 kHz),
 - the sensor noise (none, 20, 10, 3 dB SNR, `bj.add_sensor_noise`),
@@ -15,9 +15,14 @@ seed and k) cycles through
 
 with the width, d_r and speed (1700-1800 rpm) drawn at random. An infinite std counts as
 covered and is reported apart ("undetermined"): it says the recording does not determine the
-parameter.
+parameter. Each miss of the reported std is put down to one cause: a misfit (the fit ended
+with a loss above `MISFIT_LOSS` or did not converge: no std at a wrong minimum covers the
+truth), bias (the loss at the truth, the fitted path held, lies more than the profile's 2-std
+rise above the estimate's: noise or the model moved the minimum away from the truth), or
+non-linearity (the truth lies within the loss's 2-std region, but the std's reach does not).
 
     .venv/bin/python identify/coverage.py --cases 32 --warm --out /tmp/cov --readme
+    .venv/bin/python identify/coverage.py --cases 3,5,8 --warm --out /tmp/cov  # those cases
     .venv/bin/python identify/coverage.py --quick --out /tmp/cov          # smoke test
 
 Writes `coverage.md` and `coverage.json` into `--out` (rewritten after every case, so a run
@@ -27,6 +32,7 @@ identify/README.md; progress goes to stderr.
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import sys
@@ -40,11 +46,23 @@ from path_recovery import RESONATOR_DAMPING, RESONATOR_HZ  # the resonator the f
 from synthetic_recovery import DEPTH_UM, RATES_HZ, RPM, SNRS_DB, WIDTH_MM
 
 import bearing_jax as bj
-from bearing_jax.identify import IdentifyOptions, identify
-from bearing_jax.identify.transfer_path import TransferPathFit
-from bearing_jax.identify.uncertainty import BootstrapStd
+from bearing_jax.identify import Bounds, IdentifyOptions, identify
+from bearing_jax.identify.loss import LossWeights
+from bearing_jax.identify.parameters import to_unconstrained
+from bearing_jax.identify.problem import Evaluator
+from bearing_jax.identify.result import MISFIT_LOSS
+from bearing_jax.identify.transfer_path import TransferPathFit, path_to_unconstrained
+from bearing_jax.identify.uncertainty import (
+    PROFILE_SIGMAS,
+    BootstrapStd,
+    ProfileStd,
+    residual_variance,
+)
 
 FAULTS = ("outer", "inner")
+# The stds compared (`Identification.std_parts`): reported = the largest with the profile's.
+METHODS = ("laplace", "bootstrap", "reported")
+CAUSES = ("misfit", "bias", "non-linearity")
 SIZES = ("small", "large")
 PATHS = (False, True)
 # Sizes: the small ones as synthetic_recovery.py draws them, the large ones spalls of 1-3 mm.
@@ -115,26 +133,46 @@ def recording(case: dict, duration: float) -> np.ndarray:
     return np.asarray(x)
 
 
-def options_for(case: dict, quick: bool, draws: int) -> IdentifyOptions:
+def options_for(case: dict, budget: dict, draws: int) -> IdentifyOptions:
     window = OUTER_WINDOW_S if case["fault"] == "outer" else INNER_WINDOW_TURNS * 60.0 / case["rpm"]
     return IdentifyOptions(
-        n_starts=1 if quick else N_STARTS,
-        max_iterations=3 if quick else MAX_ITERATIONS,
+        n_starts=budget["n_starts"],
+        max_iterations=budget["max_iterations"],
         sim_duration=window,
         profile=case["profile"],
         interval_scan=INTERVAL_SCAN,
         transfer_path=TransferPathFit(1) if case["path"] else None,
-        std=BootstrapStd(draws=draws),
+        std=ProfileStd(bootstrap=BootstrapStd(draws=draws)),
     )
+
+
+def rise_at_truth(x, case: dict, fit, options: IdentifyOptions) -> tuple[float, float]:
+    """The loss at the truth above the loss at the estimate (the fitted path held; errors at
+    the recorded values, as the profile reads them) and the profile's 2-std rise."""
+    bounds = Bounds.for_bearing("6205", case["fault"])
+    args = (x, case["fs"], case["rpm"], case["fault"], "6205", None, bounds, LossWeights())
+    e = Evaluator.create(*args, options, None)
+    tail = np.zeros(0)
+    if fit.path is not None:
+        tail = np.asarray(path_to_unconstrained(fit.path, e.problem.path_box))
+    rows = [
+        np.concatenate([np.asarray(to_unconstrained(w, d, bounds, case["rpm"])), tail])
+        for w, d in ((fit.width, fit.depth), (case["width"], case["depth"]))
+    ]
+    rows += [rows[0]] * (max(options.n_starts, 2) - 2)
+    losses = e.start_losses(np.stack(rows))
+    _, ev, _ = e.evaluate(rows[0], e.recorded)
+    threshold = PROFILE_SIGMAS**2 * residual_variance(np.asarray(ev.residuals), len(rows[0]))
+    return float(losses[1] - losses[0]), threshold
 
 
 def covered(error: float, std: float) -> bool:
     return bool((not math.isfinite(std)) or abs(error) <= COVER_SIGMAS * std)
 
 
-def run_case(case: dict, duration: float, quick: bool, draws: int) -> dict:
+def run_case(case: dict, duration: float, budget: dict, draws: int) -> dict:
     x = recording(case, duration)
-    options = options_for(case, quick, draws)
+    options = options_for(case, budget, draws)
     try:
         fit = identify(x, case["fs"], case["rpm"], fault=case["fault"], options=options)
     except Exception as error:  # a failed fit is a result too: record it and go on
@@ -142,18 +180,25 @@ def run_case(case: dict, duration: float, quick: bool, draws: int) -> dict:
         return {**case, "error": f"{type(error).__name__}: {error}"}
     out = {**case, "loss": fit.loss, "converged": fit.converged, "seconds": fit.seconds}
     out["warnings"] = fit.warnings()
-    for name, est, truth, std, lap in (
-        ("width", fit.width, case["width"], fit.width_std, fit.laplace_std[0]),
-        ("depth", fit.depth, case["depth"], fit.depth_std, fit.laplace_std[1]),
+    out["truth_rise"], out["rise_2std"] = rise_at_truth(x, case, fit, options)
+    misfit = fit.loss > MISFIT_LOSS or not fit.converged
+    for i, (name, est, truth) in enumerate(
+        (("width", fit.width, case["width"]), ("depth", fit.depth, case["depth"]))
     ):
         err = est - truth
         out[f"{name}_est"] = est
         out[f"{name}_err_pct"] = 100.0 * err / truth
-        out[f"{name}_std_laplace"] = float(lap)
-        out[f"{name}_std_bootstrap"] = float(std)
-        out[f"{name}_covered_laplace"] = covered(err, lap)
-        out[f"{name}_covered_bootstrap"] = covered(err, std)
-        out[f"{name}_undetermined"] = bool(not math.isfinite(std))
+        reported = (fit.width_std, fit.depth_std)[i]
+        for method in METHODS:
+            std = float(reported if method == "reported" else fit.std_parts[method][i])
+            out[f"{name}_std_{method}"] = std
+            out[f"{name}_covered_{method}"] = covered(err, std)
+        out[f"{name}_undetermined"] = bool(not math.isfinite(reported))
+        cause = ""
+        if not out[f"{name}_covered_reported"]:
+            cause = "misfit" if misfit else ""
+            cause = cause or ("bias" if out["truth_rise"] > out["rise_2std"] else "non-linearity")
+        out[f"{name}_miss"] = cause
     return out
 
 
@@ -181,16 +226,18 @@ def flagged(r: dict, name: str) -> bool:
 def coverage(rows: list[dict]) -> dict:
     """Per parameter and method: the covered fraction, how many stds are inf, and how many
     fits miss the truth by more than 2 std with no warning about that parameter (a confident
-    wrong number)."""
+    wrong number); per cause, the reported std's misses."""
     out = {"fits": len(rows)}
     for name in ("width", "depth"):
-        for method in ("laplace", "bootstrap"):
+        for method in METHODS:
             hits = [r[f"{name}_covered_{method}"] for r in rows]
             out[f"{name}_{method}"] = sum(hits) / len(hits) if hits else math.nan
             misses = [not h and not flagged(r, name) for h, r in zip(hits, rows, strict=True)]
             out[f"{name}_{method}_unflagged_misses"] = sum(misses)
         out[f"{name}_undetermined"] = sum(r[f"{name}_undetermined"] for r in rows)
         out[f"{name}_flagged"] = sum(flagged(r, name) for r in rows)
+        for cause in CAUSES:
+            out[f"{name}_{cause}"] = sum(r[f"{name}_miss"] == cause for r in rows)
     return out
 
 
@@ -210,15 +257,16 @@ def _pct(v: float) -> str:
 def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> str:
     columns = ["group", "fits"]
     for name in ("width", "d_r"):
-        columns += [f"{name}: Laplace", "bootstrap", "inf", "warned", "unwarned misses"]
+        columns += [f"{name}: Laplace", "bootstrap", "reported", "inf", "unwarned misses"]
+        columns += ["misses: misfit / bias / non-lin."]
 
     def row(label: str, c: dict) -> list[str]:
         cells = [label, str(c["fits"])]
         for name in ("width", "depth"):
-            cells += [_pct(c[f"{name}_laplace"]), _pct(c[f"{name}_bootstrap"])]
-            cells += [str(c[f"{name}_undetermined"]), str(c[f"{name}_flagged"])]
-            misses = c[f"{name}_laplace_unflagged_misses"], c[f"{name}_bootstrap_unflagged_misses"]
-            cells.append(f"{misses[0]} / {misses[1]}")
+            cells += [_pct(c[f"{name}_{m}"]) for m in METHODS]
+            cells.append(str(c[f"{name}_undetermined"]))
+            cells.append(" / ".join(str(c[f"{name}_{m}_unflagged_misses"]) for m in METHODS))
+            cells.append(" / ".join(str(c[f"{name}_{cause}"]) for cause in CAUSES))
         return cells
 
     rows = [row("all", summary["all"])]
@@ -233,28 +281,37 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
             continue
         cells = []
         for name, scale in (("width", 1e3), ("depth", 1e6)):
-            lap, boot = r[f"{name}_std_laplace"] * scale, r[f"{name}_std_bootstrap"] * scale
-            cells += [f"{r[f'{name}_err_pct']:+.1f}", f"{lap:.3g} / {boot:.3g}"]
-        cases.append([*head, *cells, f"{r['loss']:.3g}", "yes" if r["converged"] else "NO"])
+            stds = " / ".join(f"{r[f'{name}_std_{m}'] * scale:.3g}" for m in METHODS)
+            cells += [f"{r[f'{name}_err_pct']:+.1f}", stds, r[f"{name}_miss"] or "-"]
+        rise = f"{r['truth_rise']:.3g} / {r['rise_2std']:.3g}"
+        cases.append([*head, *cells, rise, f"{r['loss']:.3g}", "yes" if r["converged"] else "NO"])
     case_columns = ["#", "race", "fs kHz", "SNR dB", "size", "resonator", "width mm", "d_r um"]
-    case_columns += ["width err %", "std mm: Laplace / bootstrap", "d_r err %"]
-    case_columns += ["std um: Laplace / bootstrap", "loss", "converged"]
+    case_columns += ["width err %", "std mm: Laplace / bootstrap / reported", "miss"]
+    case_columns += ["d_r err %", "std um: Laplace / bootstrap / reported", "miss"]
+    case_columns += ["loss rise at truth / 2-std rise", "loss", "converged"]
     s = settings
+    chosen = s.get("chosen")
+    which = f"cases {', '.join(map(str, chosen))} of those" if chosen else f"{s['cases']} cases"
     lines = [
         "# Coverage of the reported std",
         "",
         _study.machine_line(info),
-        f"`coverage.py`: {s['cases']} cases drawn with seed {s['seed']}, recordings of "
+        f"`coverage.py`: {which} drawn with seed {s['seed']}, recordings of "
         f"{s['duration']:g} s, windows of {OUTER_WINDOW_S:g} s (outer) and "
         f"{INNER_WINDOW_TURNS} shaft turns (inner), {s['n_starts']} starts, at most "
         f"{s['max_iterations']} iterations, {s['draws']} bootstrap draws. A fit covers the "
         f"truth when |estimate - truth| <= {COVER_SIGMAS:g} std; an infinite std counts as "
         "covered and is counted in the `inf` columns (the recording does not determine the "
-        "parameter). Laplace: `Identification.laplace_std`; bootstrap: the reported std "
-        "(`IdentifyOptions.std = BootstrapStd()`, never below the Laplace one). `warned`: fits "
-        "whose warnings concern that parameter (not converged, a misfit, on the box's edge, not "
-        "determined; for d_r also loosely determined); `unwarned misses` (Laplace / bootstrap): "
-        "fits that miss the truth by more than 2 std with no such warning.",
+        "parameter). Laplace: `std_parts['laplace']`; bootstrap: `std_parts['bootstrap']` "
+        "(never below the Laplace one); reported: the std `identify` reports with "
+        "`IdentifyOptions(std=ProfileStd(bootstrap=BootstrapStd()))`, the largest of those two "
+        "and the loss profile's (inf where the loss stays within its 2-std rise up to the "
+        "search box's edge). `unwarned misses` (Laplace / bootstrap / reported): fits that miss "
+        "the truth by more than 2 std with no warning about that parameter (not converged, a "
+        "misfit, on the box's edge, not determined; for d_r also loosely determined). The "
+        "reported std's misses by cause: misfit (loss above 10 or not converged), bias (the "
+        "loss at the truth, the fitted path held, rises more than the 2-std rise above the "
+        "estimate's), non-linearity (the truth within the loss's 2-std region).",
         "",
         *_study.table(columns, rows),
         "",
@@ -280,7 +337,10 @@ def tabulate(args) -> int:
         for key in [k for k in r if "_std_" in k and r[k] is None]:
             r[key] = math.inf
     first = payloads[0]
-    settings = {**first["settings"], "cases": len(results)}
+    chosen = [r["case"] for r in results]
+    settings = {**first["settings"], "cases": len(results), "chosen": chosen}
+    if chosen == list(range(1, len(results) + 1)):
+        settings["chosen"] = None
     summary = summarise(results)
     text = markdown(results, summary, settings, first["machine"])
     payload = {**first, "settings": settings, "summary": summary, "cases": results}
@@ -288,12 +348,35 @@ def tabulate(args) -> int:
     return 0
 
 
+def _case_list(text: str) -> list[int]:
+    """`--cases`: a count ("32": cases 1-32) or a comma-separated list of case numbers."""
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a count or a list of cases: {text!r}") from None
+    if any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError("case numbers start at 1")
+    return list(range(1, values[0] + 1)) if "," not in text else values
+
+
 def main(argv: list[str] | None = None) -> int:
     p = _study.parser(__doc__, "2 short cases (0.3 s, 12 kHz), 1 start, 3 iterations, 4 draws")
-    p.add_argument("--cases", type=int, default=None, help="number of cases (default 32)")
-    p.add_argument("--duration", type=float, default=None, help="recording length (s), default 1")
+    p.add_argument(
+        "--cases",
+        type=_case_list,
+        default=None,
+        help="number of cases (default 32), or a comma-separated list of case numbers",
+    )
+    p.add_argument("--duration", type=float, default=None, help="recording length (s), default 0.5")
     p.add_argument("--seed", type=int, default=_study.DEFAULT_SEED)
     p.add_argument("--draws", type=int, default=None, help="bootstrap draws (default 16)")
+    p.add_argument("--starts", type=int, default=N_STARTS, help=f"starts (default {N_STARTS})")
+    p.add_argument(
+        "--max-iterations",
+        type=int,
+        default=MAX_ITERATIONS,
+        help=f"iteration budget (default {MAX_ITERATIONS})",
+    )
     p.add_argument(
         "--warm",
         action="store_true",
@@ -311,13 +394,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.tabulate:
         return tabulate(args)
     quick = args.quick
-    n = args.cases if args.cases is not None else (2 if quick else 32)
+    chosen = args.cases if args.cases is not None else list(range(1, (2 if quick else 32) + 1))
     duration = args.duration if args.duration is not None else (0.3 if quick else DURATION_S)
     draws = args.draws if args.draws is not None else (4 if quick else BootstrapStd().draws)
-    if n < 1 or duration <= 0 or draws < 2:
-        p.error("--cases must be >= 1, --duration > 0 and --draws >= 2")
-    cases = draw_cases(n, args.seed)
+    if duration <= 0 or draws < 2 or args.starts < 1 or args.max_iterations < 1:
+        p.error("--duration must be > 0, --draws >= 2, --starts and --max-iterations >= 1")
+    n = max(chosen)
+    cases = [c for c in draw_cases(n, args.seed) if c["case"] in chosen]
+    budget = {"n_starts": args.starts, "max_iterations": args.max_iterations}
     if quick:
+        budget = {"n_starts": 1, "max_iterations": 3}
         # Two cheap cases: small defects, 12 kHz, no resonator, noise-free and 10 dB.
         for case, snr in zip(cases, (None, 10.0), strict=False):
             case.update(fault="outer", fs=12_000.0, snr_db=snr, size="small", path=False)
@@ -325,12 +411,12 @@ def main(argv: list[str] | None = None) -> int:
     info = _study.machine()
     _study.log(_study.machine_line(info))
     settings = {
-        "cases": n,
+        "cases": len(cases),
+        "chosen": None if chosen == list(range(1, n + 1)) else chosen,
         "seed": args.seed,
         "duration": duration,
         "draws": draws,
-        "n_starts": 1 if quick else N_STARTS,
-        "max_iterations": 3 if quick else MAX_ITERATIONS,
+        **budget,
         "cold": not args.warm,
         "quick": quick,
     }
@@ -345,14 +431,15 @@ def main(argv: list[str] | None = None) -> int:
         )
         if not args.warm:
             jax.clear_caches()
-        r = run_case(case, duration, quick, draws)
+        r = run_case(case, duration, budget, draws)
         results.append(r)
         if "error" not in r:
             _study.log(
                 f"  -> width {r['width_err_pct']:+.1f} % (std {r['width_std_laplace'] * 1e3:.3g}"
-                f" / {r['width_std_bootstrap'] * 1e3:.3g} mm), d_r {r['depth_err_pct']:+.1f} % "
-                f"(std {r['depth_std_laplace'] * 1e6:.3g} / {r['depth_std_bootstrap'] * 1e6:.3g}"
-                f" um), loss {r['loss']:.3g}, {r['seconds']:.0f} s"
+                f" / {r['width_std_reported'] * 1e3:.3g} mm), d_r {r['depth_err_pct']:+.1f} % "
+                f"(std {r['depth_std_laplace'] * 1e6:.3g} / {r['depth_std_reported'] * 1e6:.3g}"
+                f" um), loss {r['loss']:.3g}, truth rise {r['truth_rise']:.3g} / "
+                f"{r['rise_2std']:.3g}, {r['seconds']:.0f} s"
             )
         summary = summarise(results)
         payload = {

@@ -1,15 +1,24 @@
-"""The reported std: the parametric bootstrap's pieces and its coverage where the Laplace std
-under-covers."""
+"""The reported std: the parametric bootstrap's and the loss profile's pieces, and their coverage
+where the Laplace std under-covers."""
 
 import math
 
 import numpy as np
 import pytest
 
-from bearing_jax.identify import Bounds
+from bearing_jax.identify import Bounds, IdentifyOptions
 from bearing_jax.identify.features import band_powers
+from bearing_jax.identify.fit import profile_losses
 from bearing_jax.identify.parameters import to_unconstrained
-from bearing_jax.identify.uncertainty import bootstrap_std, noise_draws
+from bearing_jax.identify.uncertainty import (
+    PROFILE_SIGMAS,
+    ProfileStd,
+    bootstrap_std,
+    largest,
+    noise_draws,
+    profile_reach,
+    profile_std,
+)
 
 BOUNDS = Bounds()
 
@@ -61,3 +70,77 @@ def test_bootstrap_std_keeps_an_undetermined_parameter_infinite():
     # A landing that is not finite (a singular step) is no confident number either.
     landings[1, 0] = np.nan
     assert bootstrap_std(landings, u, BOUNDS, (1e-6, 1e-6))[0] == math.inf
+
+
+class _ToyEvaluator:
+    """A loss `loss(ln d_r)` plus a steep parabola in ln(width / 0.3 mm), behind the interface
+    `profile_losses` reads."""
+
+    def __init__(self, loss):
+        self.loss = loss
+        self.problem = type("Problem", (), {"bounds": BOUNDS})()
+        self.recorded = None
+
+    def _row(self, u):
+        (w_lo, w_hi), (lo, hi) = BOUNDS.width, BOUNDS.depth
+        ell_w = math.log(w_lo) + math.log(w_hi / w_lo) / (1.0 + np.exp(-u[0]))
+        ell = math.log(lo) + math.log(hi / lo) / (1.0 + np.exp(-u[1]))
+        return self.loss(ell) + 1e4 * (ell_w - math.log(0.3e-3)) ** 2
+
+    def start_losses(self, rows):
+        return np.asarray([self._row(u) for u in rows])
+
+    def evaluate(self, u, reference):
+        return None, None, self._row(u)
+
+
+def _profile(loss, depth, laplace, threshold, n_starts=5):
+    u = np.asarray(to_unconstrained(0.3e-3, depth, BOUNDS))
+    options = IdentifyOptions(n_starts=n_starts, std=ProfileStd())
+    return profile_losses(_ToyEvaluator(loss), u, laplace, threshold, options)
+
+
+def test_profile_std_is_inf_where_the_loss_stays_within_its_noise_up_to_the_box_edge():
+    # d_r past the depth a ball reaches: the loss curves near the estimate (a finite Laplace
+    # std) but flattens out below the 2-std rise, so the recording does not bound d_r above.
+    d0 = 7e-6
+    flat = lambda ell: 0.5 * np.tanh((ell - math.log(d0)) / 0.05) ** 2  # noqa: E731
+    width_std, depth_std = _profile(flat, d0, laplace=(1e-6, 0.1e-6), threshold=1.0)
+    assert depth_std == math.inf
+    # The width's parabola crosses the rise 1 % off: a finite std, half of that reach.
+    assert width_std == pytest.approx(0.3e-3 * 0.01 / PROFILE_SIGMAS, rel=0.05)
+    parts = {"laplace": (1e-6, 0.1e-6), "profile": (width_std, depth_std)}
+    assert largest(parts) == (width_std, math.inf)
+    # ... and the same through the compiled evaluation one row at a time (a single start).
+    assert _profile(flat, d0, (1e-6, 0.1e-6), 1.0, n_starts=1)[1] == math.inf
+
+
+def test_profile_std_covers_the_truth_where_the_laplace_std_does_not():
+    # A sharp minimum on a shallow slope: the curvature at the estimate says d_r to 1 %, but
+    # the loss stays within its 2-std rise out to +-50 % (a truth 30 % off is as good a fit).
+    d0, truth, threshold = 3e-6, 3.9e-6, 1.0
+    a, w, b = 0.5, 0.01, 0.5 / math.log(1.5) ** 2
+
+    def loss(ell):
+        x = ell - math.log(d0)
+        return a * np.tanh(x / w) ** 2 + b * x**2
+
+    laplace = d0 * PROFILE_SIGMAS * math.sqrt(threshold / 4.0) / math.sqrt(a / w**2 + b)
+    assert abs(truth - d0) > 2 * laplace
+    _, depth_std = _profile(loss, d0, (1e-6, laplace), threshold)
+    assert abs(truth - d0) <= 2 * depth_std
+    # The loss crosses its 2-std rise at d0 * 1.5; read between grid points, the reach errs
+    # on the wide side.
+    assert d0 * 0.5 / PROFILE_SIGMAS <= depth_std <= 1.4 * d0 * 0.5 / PROFILE_SIGMAS
+
+
+def test_profile_reach_takes_the_farthest_point_within_the_rise():
+    # A second valley as low as the estimate's, farther out, belongs to the interval too.
+    offsets = np.array([0.1, 0.2, 0.4, 0.8, 1.6])
+    rises = np.array([0.5, 4.0, 0.2, 9.0, 9.0])
+    assert profile_reach(offsets, rises, 1.0) == pytest.approx(0.4)  # 0.8 rises 9x: no further
+    rises[3] = 1.5  # a quadratic rise crosses 1 at 0.8 / sqrt(1.5)
+    assert profile_reach(offsets, rises, 1.0) == pytest.approx(0.8 / math.sqrt(1.5))
+    assert profile_reach(offsets, np.zeros(5), 1.0) == math.inf
+    assert profile_std(2e-6, 0.1, math.inf) == math.inf
+    assert profile_std(2e-6, 0.1, 0.2) == pytest.approx(2e-6 * math.expm1(0.2) / 2.0)

@@ -28,7 +28,9 @@ or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gau
 covariance s^2 (J^T J)^-1 at the optimum (`uncertainty.laplace_std`), mapped to physical
 units through the bounded parameterisation, or with `IdentifyOptions(std=BootstrapStd())` the
 larger of it and a parametric bootstrap's (`bootstrap_landings`: noise draws of the model at the
-estimate, each read by one Gauss-Newton step).
+estimate, each read by one Gauss-Newton step), or with `ProfileStd()` the larger of it and the
+loss's 2-std interval along each parameter out to the box's edges (`profile_losses`; inf where
+the loss stays within it up to an edge).
 """
 
 from __future__ import annotations
@@ -53,12 +55,20 @@ from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
 from .problem import Evaluator, _recording_features
 from .result import Identification
 from .uncertainty import (
-    BootstrapStd,
+    PROFILE_SIGMAS,
+    ProfileStd,
     at_bound,
+    bootstrap_method,
     bootstrap_std,
+    dphysical_du,
     laplace_std,
+    largest,
     model_recording,
     noise_draws,
+    profile_offsets,
+    profile_reach,
+    profile_std,
+    residual_variance,
 )
 
 # Extra start k of n sits at (k + 1/2) / n of the box's log width range and at k START_GOLDEN
@@ -135,14 +145,18 @@ def identify(
     u, ev, history, converged = _minimise(evaluator, u, options, progress)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     own = np.asarray(u)[: bounds.n_params]
-    std = laplace = laplace_std(J, r, u, bounds)
-    if isinstance(options.std, BootstrapStd):
+    laplace = laplace_std(J, r, u, bounds)
+    parts = {"laplace": laplace}
+    if bootstrap_method(options.std) is not None:
         landings = bootstrap_landings([evaluator], [u], [np.size(signal)], options)
-        std = bootstrap_std(landings, np.asarray(u), bounds, laplace)
+        parts["bootstrap"] = bootstrap_std(landings, np.asarray(u), bounds, laplace)
+    if isinstance(options.std, ProfileStd):
+        threshold = PROFILE_SIGMAS**2 * residual_variance(r, len(u))
+        parts["profile"] = profile_losses(evaluator, u, laplace, threshold, options)
     path = evaluator.problem.path(jnp.asarray(u))
     return result(
-        evaluator, ev, own, std, bounds, rpm, history, converged, t_start, path=path,
-        laplace=laplace, std_method=options.std.name,
+        evaluator, ev, own, largest(parts), bounds, rpm, history, converged, t_start,
+        path=path, laplace=laplace, std_method=options.std.name, std_parts=parts,
     )  # fmt: skip
 
 
@@ -161,6 +175,7 @@ def result(
     path=None,
     laplace=None,
     std_method="laplace",
+    std_parts=None,
 ) -> Identification:
     """The `Identification` of one recording's fit: its defect's unconstrained values `own`,
     their (width, depth) std, its evaluation `ev` at the optimum; `loss` its own (default: the
@@ -185,6 +200,7 @@ def result(
         path=path,
         laplace_std=tuple(std) if laplace is None else tuple(laplace),
         std_method=std_method,
+        std_parts={} if std_parts is None else {k: tuple(v) for k, v in std_parts.items()},
     )
 
 
@@ -265,9 +281,9 @@ def bootstrap_landings(evaluators, us, lengths, options: IdentifyOptions, assemb
     `evaluators[i]` is recording i's (`problem.Evaluator`) at its fitted vector `us[i]`, its
     recording `lengths[i]` samples long; `assemble` joins the recordings' evaluations into the
     fitted vector's Jacobian, residuals and value (None: one recording's own); the draws are
-    `options.std`'s (`BootstrapStd`).
+    `options.std`'s (`BootstrapStd`, or `ProfileStd.bootstrap`).
     """
-    method = options.std
+    method = bootstrap_method(options.std)
     if assemble is None:
         (u_one,) = us
 
@@ -297,6 +313,34 @@ def bootstrap_landings(evaluators, us, lengths, options: IdentifyOptions, assemb
         step = np.linalg.lstsq(J, -r, rcond=None)[0] if np.all(np.isfinite(J)) else np.nan * u0
         landings.append(u0 + step)
     return np.asarray(landings)
+
+
+def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) -> tuple:
+    """The (width, depth) std (m) from the loss along each of them at u, the rest held
+    (`ProfileStd`): the farther end of the interval where the loss stays within `threshold`
+    of its value at u, as `uncertainty.profile_std`; inf where it reaches the box's edge.
+
+    The losses are forward runs with the errors at the recorded values, in the batches of
+    the fit's starts (`_start_losses`: no new compilation where the fit had several starts;
+    one by one through the compiled evaluation where it had one)."""
+    u = np.asarray(u, dtype=float)
+    bounds = evaluator.problem.bounds
+    pieces = [profile_offsets(u, i, laplace[i], bounds, options.std.points) for i in range(2)]
+    rows = np.concatenate([u[None, :]] + [rows for _, rows in pieces])
+    if options.n_starts > 1:
+        losses = _start_losses(evaluator, rows, options)
+    else:
+        losses = np.asarray([evaluator.evaluate(row, evaluator.recorded)[2] for row in rows])
+    rises = losses[1:] - losses[0]
+    p0 = dphysical_du(u, bounds)[:, 0]
+    out, at = [], 0
+    for i, (offsets, _) in enumerate(pieces):
+        mine = rises[at : at + offsets.size]
+        at += offsets.size
+        below, above = offsets < 0, offsets > 0
+        reach = [profile_reach(offsets[side], mine[side], threshold) for side in (below, above)]
+        out.append(profile_std(float(p0[i]), *reach))
+    return out[0], out[1]
 
 
 def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:

@@ -20,7 +20,8 @@ Each recording's result carries its own loss (its residuals' sum of squares), so
 another rig, which the shared path cannot follow, shows up with a misfit warning of its own; its
 std is the joint fit's (the path's uncertainty included): with `BootstrapStd` every recording
 gets its noise draws at once and each draw is read by one joint Gauss-Newton step, so the shared
-path's scatter enters every recording's std.
+path's scatter enters every recording's std; with `ProfileStd` each recording's loss is read
+along its own width and d_r, the path held at the joint estimate.
 """
 
 from __future__ import annotations
@@ -36,14 +37,30 @@ import numpy as np
 from .._precision import float64_by_default
 from ..geometry import BearingGeometry
 from ..model import ModelParameters
-from .fit import _interval_scan, _minimise, _start_losses, _starts, bootstrap_landings, result
+from .fit import (
+    _interval_scan,
+    _minimise,
+    _start_losses,
+    _starts,
+    bootstrap_landings,
+    profile_losses,
+    result,
+)
 from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds
 from .problem import Evaluator
 from .result import Identification
 from .transfer_path import TransferPath, TransferPathFit
-from .uncertainty import BootstrapStd, bootstrap_std, laplace_std
+from .uncertainty import (
+    PROFILE_SIGMAS,
+    ProfileStd,
+    bootstrap_method,
+    bootstrap_std,
+    laplace_std,
+    largest,
+    residual_variance,
+)
 
 # The joint fit's path: one mode unless `options.transfer_path` says otherwise.
 DEFAULT_PATH = TransferPathFit(1)
@@ -193,7 +210,7 @@ def identify_many(
     d = n_defect
     path = evaluators[0].problem.path(jnp.asarray(joint.split(u)[0]))
     landings = None
-    if isinstance(options.std, BootstrapStd):
+    if bootstrap_method(options.std) is not None:
         u = np.asarray(u)
 
         def assemble(parts):
@@ -202,18 +219,26 @@ def identify_many(
 
         lengths = [x.size for x in xs]
         landings = bootstrap_landings(evaluators, joint.split(u), lengths, options, assemble)
+    threshold = PROFILE_SIGMAS**2 * residual_variance(r, len(u))
     results = []
     for i, (e, part, rpm) in enumerate(zip(evaluators, ev.parts, rpms, strict=True)):
         mine = list(range(i * d, (i + 1) * d))
         # This recording's defect first, then everything else: its marginal std.
         order = mine + [k for k in range(J.shape[1]) if k not in mine]
-        laplace = std = laplace_std(J[:, order], r, u[order], bounds)
+        laplace = laplace_std(J[:, order], r, u[order], bounds)
+        parts = {"laplace": laplace}
         if landings is not None:
-            std = bootstrap_std(landings[:, order], u[order], bounds, laplace)
+            parts["bootstrap"] = bootstrap_std(landings[:, order], u[order], bounds, laplace)
+        if isinstance(options.std, ProfileStd):
+            # Along this recording's own parameters the others' residuals stay as they are:
+            # its own loss is the joint loss's change.
+            ui = joint.split(u)[i]
+            parts["profile"] = profile_losses(e, ui, laplace, threshold, options)
+        std = largest(parts)
         loss = float(np.sum(np.asarray(part.residuals) ** 2))
         own = u[i * d : (i + 1) * d]
         fit_args = (e, part, own, std, bounds, float(rpm), history, converged, t_start)
-        method = dict(laplace=laplace, std_method=options.std.name)
+        method = dict(laplace=laplace, std_method=options.std.name, std_parts=parts)
         results.append(result(*fit_args, loss=loss, path=path, **method))
     return JointIdentification(
         results=results,

@@ -34,6 +34,8 @@ class Identification(eqx.Module):
             (within 1 % of the box, in log scale).
         path: the transfer path at the optimum (`IdentifyOptions.transfer_path`), or None.
         laplace_std: (width, depth) Laplace std (m), from the curvature at the optimum alone.
+        std_parts: the (width, depth) std (m) of each method computed, by name ("laplace",
+            "bootstrap", "profile"); the reported one is the largest.
     """
 
     width: float
@@ -54,6 +56,7 @@ class Identification(eqx.Module):
     path: TransferPath | None = None
     laplace_std: tuple[float, float] = (math.nan, math.nan)
     std_method: str = "laplace"
+    std_parts: dict = eqx.field(default_factory=dict)
 
     def warnings(self) -> list[str]:
         """What a user should know before trusting the numbers (empty when nothing)."""
@@ -71,8 +74,8 @@ class Identification(eqx.Module):
                 out.append(f"the {name} estimate sits on the search box's edge: not a measurement")
             elif not math.isfinite(std):
                 out.append(
-                    f"the {name} is not determined by this recording (the loss does not curve"
-                    " along it: infinite std)"
+                    f"the {name} is not determined by this recording (the loss does not rise"
+                    " above its noise along it, up to the search box's edge: infinite std)"
                 )
         if self.loss > MISFIT_LOSS:
             out.append(

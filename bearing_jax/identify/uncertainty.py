@@ -14,6 +14,14 @@ Two estimates of the std, chosen by an object on `IdentifyOptions.std`:
   carries the features' noise bias and the scatter the noise causes at that noise level; the
   reported std is the larger of it and the Laplace one (which carries the misfit), and inf
   where the Laplace one is.
+- `ProfileStd`: the loss read along each of width and d_r (the other parameters held at the
+  estimate) from the estimate out to the search box's edges. The 2-std interval is where the
+  loss stays within 4 s^2 of its value at the estimate (s^2 the Laplace one, so a misfit widens
+  it); half the farthest reach of that interval from the estimate is the std, never below the
+  Laplace one (nor the bootstrap's, with `bootstrap`). Where the loss stays within the interval
+  up to the box's edge, the recording does not determine the parameter on that side (d_r past
+  the depth at which a ball leaves a wide spall's floor unloaded; d_r whose lines sink into
+  sensor noise): the std is inf, and `Identification.warnings` says so.
 """
 
 from __future__ import annotations
@@ -36,6 +44,12 @@ DETERMINED_EIGENVALUE = 1e-10
 UNDETERMINED_SHARE = 1e-3
 # An estimate within this fraction of its box's log range of either edge sits on the edge.
 EDGE_FRACTION = 0.01
+# The profile's interval is the 2-std one (a loss rise of PROFILE_SIGMAS^2 s^2, s^2 the
+# Laplace residual variance): the truth within it is within PROFILE_SIGMAS std.
+PROFILE_SIGMAS = 2.0
+# Its outermost points sit this fraction of the box's log range inside each edge (the
+# sigmoid parameterisation reaches the edge only at infinity).
+PROFILE_EDGE = 0.002
 
 
 def laplace_std(J: np.ndarray, r: np.ndarray, u: np.ndarray, bounds: Bounds) -> tuple[float, float]:
@@ -46,10 +60,7 @@ def laplace_std(J: np.ndarray, r: np.ndarray, u: np.ndarray, bounds: Bounds) -> 
     as inf, while one that lies in the determined directions keeps a finite std.
     """
     m, n = J.shape
-    # The residuals are already divided by their expected errors (with the group weights
-    # spread over the entries), so sum(r^2) per degree of freedom is the misfit variance;
-    # never below 1 / m, the variance of a fit to within the expected errors.
-    s2 = max(float(np.sum(r**2)) / max(m - n, 1), 1.0 / m)
+    s2 = residual_variance(r, n)
     jtj = J.T @ J
     if not np.all(np.isfinite(jtj)):
         return math.inf, math.inf
@@ -63,6 +74,14 @@ def laplace_std(J: np.ndarray, r: np.ndarray, u: np.ndarray, bounds: Bounds) -> 
         var = cov[i, i]
         out.append(math.inf if undetermined[i] or var < 0 else float(math.sqrt(var) * dp[i]))
     return out[0], out[1]
+
+
+def residual_variance(r: np.ndarray, n_params: int) -> float:
+    """The Laplace std's s^2: the residuals are already divided by their expected errors (with
+    the group weights spread over the entries), so sum(r^2) per degree of freedom is the
+    misfit variance; never below 1 / m, the variance of a fit to within the expected errors."""
+    m = np.size(r)
+    return max(float(np.sum(np.asarray(r) ** 2)) / max(m - n_params, 1), 1.0 / m)
 
 
 def at_bound(u: np.ndarray) -> tuple[bool, bool]:
@@ -93,7 +112,24 @@ class BootstrapStd(eqx.Module):
     name = "bootstrap"
 
 
-STD_METHODS = {"laplace": LaplaceStd(), "bootstrap": BootstrapStd()}
+class ProfileStd(eqx.Module):
+    """The std from the loss along each parameter out to the box's edges (module docstring):
+    never below the Laplace one, inf where the loss stays within the noise up to an edge.
+
+    Attributes:
+        points: loss evaluations on each side of the estimate per parameter (width and d_r),
+            log-spaced from 2 Laplace std out to the box's edge (forward runs, no Jacobian,
+            evaluated in the fit's vmapped batches of starts).
+        bootstrap: also the parametric bootstrap (`BootstrapStd`), the std the larger of the
+            three; None: Laplace and profile only.
+    """
+
+    points: int = eqx.field(static=True, default=5)
+    bootstrap: BootstrapStd | None = None
+    name = "profile"
+
+
+STD_METHODS = {"laplace": LaplaceStd(), "bootstrap": BootstrapStd(), "profile": ProfileStd()}
 """The std methods by name, with their default settings (the CLI's `--std`)."""
 
 
@@ -157,3 +193,66 @@ def bootstrap_std(landings: np.ndarray, u: np.ndarray, bounds: Bounds, laplace) 
         p = lo * (hi / lo) ** (1.0 / (1.0 + np.exp(-col)))
         out.append(max(float(np.sqrt(np.mean((p - p0[i]) ** 2))), lap))
     return out[0], out[1]
+
+
+def bootstrap_method(method) -> BootstrapStd | None:
+    """The bootstrap that std method `method` runs: itself, a `ProfileStd`'s, or None."""
+    if isinstance(method, BootstrapStd):
+        return method
+    return getattr(method, "bootstrap", None)
+
+
+def largest(parts: dict) -> tuple[float, float]:
+    """The reported (width, depth) std: the largest of the methods' in `parts`."""
+    return tuple(max(float(v[i]) for v in parts.values()) for i in range(2))
+
+
+def profile_offsets(u: np.ndarray, i: int, laplace: float, bounds: Bounds, points: int):
+    """The log offsets (from the estimate, in ln of parameter i: 0 width, 1 d_r) at which the
+    profile reads the loss, below (negative, nearest first) and above, and the rows of u with
+    parameter i moved there. Each side runs log-spaced from 2 Laplace std (or the edge, if
+    nearer) to `PROFILE_EDGE` inside the box's edge; a side with no room has no points."""
+    lo, hi = (bounds.width, bounds.depth)[i]
+    span = math.log(hi / lo)
+    s0 = 1.0 / (1.0 + math.exp(-float(u[i])))
+    p0 = lo * (hi / lo) ** s0
+    first = PROFILE_SIGMAS * laplace / p0 if math.isfinite(laplace) and laplace > 0 else 1e-3
+    sides = []
+    for reach in (-(s0 - PROFILE_EDGE) * span, (1.0 - PROFILE_EDGE - s0) * span):
+        if abs(reach) <= 0:
+            sides.append(np.zeros(0))
+            continue
+        start = min(first, abs(reach))
+        sides.append(np.sign(reach) * np.geomspace(start, abs(reach), points))
+    offsets = np.concatenate(sides)
+    s = s0 + offsets / span
+    rows = np.repeat(np.asarray(u, dtype=float)[None, :], offsets.size, axis=0)
+    rows[:, i] = np.log(s / (1.0 - s))
+    return offsets, rows
+
+
+def profile_reach(offsets: np.ndarray, rises: np.ndarray, threshold: float) -> float:
+    """How far (|log offset|) from the estimate the loss stays within `threshold` of its value
+    there, on the side of `offsets` (one sign, nearest first; `rises` the loss above the
+    estimate's at each): the farthest point within it, extended towards the next point by a
+    quadratic rise; inf where the farthest point within it is the last (the box's edge)."""
+    c = np.abs(np.asarray(offsets, dtype=float))
+    rises = np.where(np.isfinite(rises), rises, np.inf)
+    inside = np.flatnonzero(rises <= threshold)
+    if c.size == 0:
+        return 0.0
+    if inside.size and inside[-1] == c.size - 1:
+        return math.inf
+    j = inside[-1] if inside.size else -1
+    near = c[j] if j >= 0 else 0.0
+    far = c[j + 1]
+    return float(np.clip(far * math.sqrt(threshold / rises[j + 1]), near, far))
+
+
+def profile_std(p0: float, below: float, above: float) -> float:
+    """The std (parameter units) that puts the 2-std interval's farther end, `below` and `above`
+    (|log offsets| from estimate p0, `profile_reach`), within PROFILE_SIGMAS std; inf where
+    either is."""
+    if not (math.isfinite(below) and math.isfinite(above)):
+        return math.inf
+    return p0 * max(math.expm1(above), -math.expm1(-below)) / PROFILE_SIGMAS
