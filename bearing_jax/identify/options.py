@@ -9,7 +9,7 @@ from ..geometry import BearingGeometry, bearing
 from .features import sideband_resolving_turns
 from .methods import AbstractFitMethod, LevenbergMarquardt, fit_method
 from .transfer_path import TransferPathFit
-from .uncertainty import BootstrapStd, LaplaceStd
+from .uncertainty import BootstrapStd, LaplaceStd, ProfileStd
 
 # Default feature windows (s); the inner race's is rounded to whole shaft turns.
 OUTER_WINDOW_S = 0.2
@@ -56,8 +56,10 @@ class IdentifyOptions(eqx.Module):
         method: the fit method, `LevenbergMarquardt()` (the default) or `Adam()`, or its
             name "lm" or "adam" (see `methods`).
         std: how the reported std is estimated: `LaplaceStd()` (the default: the curvature
-            at the optimum) or `BootstrapStd()` (a parametric bootstrap of noise draws at the
-            estimate, never below the Laplace std); see `uncertainty`.
+            at the optimum), `BootstrapStd()` (a parametric bootstrap of noise draws at the
+            estimate, never below the Laplace std) or `ProfileStd()` (the loss along width and
+            d_r out to the box's edges: inf where it stays within its 2-std rise up to an
+            edge, never below the Laplace std); see `uncertainty`.
         rtol: convergence: relative loss decrease per iteration.
         step_tol: convergence: step size in the unconstrained parameters.
     """
@@ -74,7 +76,7 @@ class IdentifyOptions(eqx.Module):
     interval_scan: int = 32
     transfer_path: TransferPathFit | None = None
     method: AbstractFitMethod = eqx.field(default=LevenbergMarquardt(), converter=fit_method)
-    std: LaplaceStd | BootstrapStd = LaplaceStd()
+    std: LaplaceStd | BootstrapStd | ProfileStd = LaplaceStd()
     rtol: float = 1e-4
     step_tol: float = 1e-3
 
