@@ -78,6 +78,8 @@ OUTER_WINDOW_S = 0.1
 INNER_WINDOW_TURNS = 5  # the 6205's sidebands need 5 turns (`features.sideband_resolving_turns`)
 N_STARTS = 2
 MAX_ITERATIONS = 8
+# `--quick`: 2 profile points a side (with one start each is a Jacobian evaluation).
+QUICK_PROFILE_POINTS = 2
 INTERVAL_SCAN = 4
 
 
@@ -142,7 +144,7 @@ def options_for(case: dict, budget: dict, draws: int) -> IdentifyOptions:
         profile=case["profile"],
         interval_scan=INTERVAL_SCAN,
         transfer_path=TransferPathFit(1) if case["path"] else None,
-        std=ProfileStd(bootstrap=BootstrapStd(draws=draws)),
+        std=ProfileStd(points=budget["profile_points"], bootstrap=BootstrapStd(draws=draws)),
     )
 
 
@@ -159,8 +161,10 @@ def rise_at_truth(x, case: dict, fit, options: IdentifyOptions) -> tuple[float, 
         np.concatenate([np.asarray(to_unconstrained(w, d, bounds, case["rpm"])), tail])
         for w, d in ((fit.width, fit.depth), (case["width"], case["depth"]))
     ]
-    rows += [rows[0]] * (max(options.n_starts, 2) - 2)
-    losses = e.start_losses(np.stack(rows))
+    if options.n_starts > 1:  # the fit's compiled batch of starts
+        losses = e.start_losses(np.stack(rows + [rows[0]] * (options.n_starts - 2)))
+    else:
+        losses = [e.evaluate(row, e.recorded)[2] for row in rows]
     _, ev, _ = e.evaluate(rows[0], e.recorded)
     threshold = PROFILE_SIGMAS**2 * residual_variance(np.asarray(ev.residuals), len(rows[0]))
     return float(losses[1] - losses[0]), threshold
@@ -291,12 +295,13 @@ def markdown(results: list[dict], summary: dict, settings: dict, info: dict) -> 
     case_columns += ["loss rise at truth / 2-std rise", "loss", "converged"]
     s = settings
     chosen = s.get("chosen")
-    which = f"cases {', '.join(map(str, chosen))} of those" if chosen else f"{s['cases']} cases"
+    listed = f"cases {', '.join(map(str, chosen))} of the draw" if chosen else ""
+    which = listed or f"{s['cases']} cases drawn"
     lines = [
         "# Coverage of the reported std",
         "",
         _study.machine_line(info),
-        f"`coverage.py`: {which} drawn with seed {s['seed']}, recordings of "
+        f"`coverage.py`: {which} with seed {s['seed']}, recordings of "
         f"{s['duration']:g} s, windows of {OUTER_WINDOW_S:g} s (outer) and "
         f"{INNER_WINDOW_TURNS} shaft turns (inner), {s['n_starts']} starts, at most "
         f"{s['max_iterations']} iterations, {s['draws']} bootstrap draws. A fit covers the "
@@ -402,8 +407,9 @@ def main(argv: list[str] | None = None) -> int:
     n = max(chosen)
     cases = [c for c in draw_cases(n, args.seed) if c["case"] in chosen]
     budget = {"n_starts": args.starts, "max_iterations": args.max_iterations}
+    budget["profile_points"] = ProfileStd().points
     if quick:
-        budget = {"n_starts": 1, "max_iterations": 3}
+        budget = {"n_starts": 1, "max_iterations": 3, "profile_points": QUICK_PROFILE_POINTS}
         # Two cheap cases: small defects, 12 kHz, no resonator, noise-free and 10 dB.
         for case, snr in zip(cases, (None, 10.0), strict=False):
             case.update(fault="outer", fs=12_000.0, snr_db=snr, size="small", path=False)
