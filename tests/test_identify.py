@@ -37,7 +37,7 @@ from bearing_jax.identify.features import (
     segment_starts,
 )
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
-from bearing_jax.identify.uncertainty import BootstrapStd, LaplaceStd, laplace_std
+from bearing_jax.identify.uncertainty import BootstrapStd, LaplaceStd, ProfileStd, laplace_std
 
 FS, RPM = 12_000.0, 1750.0
 G = bj.bearing("6205")
@@ -355,7 +355,8 @@ def test_cli_identify_std_method_reaches_the_fit(tmp_path, capsys, recording, mo
         raise ValueError("captured")
 
     monkeypatch.setattr(identify_package, "identify", capture)
-    for name, expected in (("laplace", LaplaceStd()), ("bootstrap", BootstrapStd())):
+    methods = (("laplace", LaplaceStd()), ("bootstrap", BootstrapStd()), ("profile", ProfileStd()))
+    for name, expected in methods:
         argv = ["identify", str(path), "--fault", "outer", "--force", "--std", name]
         assert main(argv) == 2 and "captured" in capsys.readouterr().err
         assert asked[-1] == expected

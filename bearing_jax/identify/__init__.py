@@ -28,3 +28,4 @@ from .transfer_path import TransferPath as TransferPath
 from .transfer_path import TransferPathFit as TransferPathFit
 from .uncertainty import BootstrapStd as BootstrapStd
 from .uncertainty import LaplaceStd as LaplaceStd
+from .uncertainty import ProfileStd as ProfileStd
