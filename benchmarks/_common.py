@@ -36,6 +36,11 @@ STEP_DEG = 0.01
 FS = 12_000.0
 OVERSAMPLE = 4
 WIDTH, DEPTH = 0.356e-3, 3e-6  # m: CWRU's 0.014" outer-race fault, 3 um deep
+# --quick: simulated seconds and batch size, the same in every script, so that the runs the
+# scripts share (one trajectory of `simulate`, a batch split over the devices) are the same
+# compiled programs (the test suite's compilation cache serves them once).
+QUICK_DURATION = 0.02
+QUICK_CONFIGS = 8
 
 
 def parser(description: str) -> argparse.ArgumentParser:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import diffrax
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -257,11 +258,12 @@ def check_numpy_rhs(n: int = 5, rtol: float = 1e-9) -> float:
     prm = pack(model)
     rng = np.random.default_rng(0)
     worst = 0.0
+    field = jax.jit(bj.vector_field)  # compiled once, not dispatched op by op
     for k in range(n):
         y = y0.copy()
         y[:8] += rng.normal(0.0, 1e-6, 8) * np.r_[np.ones(4), 1e3 * np.ones(4)]
         y[8] = 1.5 * np.pi - 0.02 + 0.01 * k  # a ball near the defect
-        ref = np.asarray(bj.vector_field(0.0, jnp.asarray(y), model))
+        ref = np.asarray(field(0.0, jnp.asarray(y), model))
         got = numpy_rhs(0.0, y, prm)
         err = np.max(np.abs(got - ref) / (np.abs(ref) + 1e-3))
         worst = max(worst, float(err))
@@ -276,10 +278,12 @@ def check_numba(n_samples: int = 96, n_sub: int = 22, rtol: float = 1e-8) -> dic
 
     run = numba_rk4()
     dt = 1.0 / 48_000.0 / n_sub
+    # One compiled reference for both models (their parameters are traced).
+    reference = jax.jit(lambda model, y0: integrate_rk4(model, y0, dt, n_samples, n_sub))
     out = {}
     for hard, params in ((False, None), (True, bj.ModelParameters(contact_smoothing=1e-13))):
         model, y0 = _model_and_state(params=params)
-        ref = np.asarray(integrate_rk4(model, jnp.asarray(y0), dt, n_samples, n_sub))
+        ref = np.asarray(reference(model, jnp.asarray(y0)))
         got = run(y0, dt, n_samples, n_sub, pack(model), hard)
         # Velocities (entries 4-7) carry the vibration; compare them relative to their scale.
         err = float(np.max(np.abs(got[:, 4:8] - ref[:, 4:8])) / np.max(np.abs(ref[:, 4:8])))

@@ -84,7 +84,7 @@ def main(argv=None) -> dict:
     )
     args = p.parse_args(argv)
     duration = 0.01 if args.quick else 1.0
-    repeats = args.repeats or (2 if args.quick else 3)
+    repeats = args.repeats or (1 if args.quick else 3)
     info = C.machine()
     C.print_machine(info)
     kw = dict(rpm=C.RPM, duration=duration, fs=C.FS, settle=0.0, step_rpm=C.RPM)
@@ -106,35 +106,40 @@ def main(argv=None) -> dict:
 
     forward = compiled("forward", loss, *x)
     reverse = compiled("reverse (jax.grad)", jax.grad(loss, argnums=(0, 1)), *x)
-    lean = compiled(
-        "reverse, contact recomputed",
-        jax.grad(lambda w, d: loss(w, d, save_contact_stiffness=False), argnums=(0, 1)),
-        *x,
-    )
     fwd_mode = compiled("forward mode (jax.jacfwd)", jax.jacfwd(lambda v: loss(v[0], v[1])), xv)
-    plain = jax.jit(jax.grad(lambda w, d: loss(w, d, False), argnums=(0, 1))).lower(*x).compile()
-    print("compile (trace + XLA): " + ", ".join(f"{k} {v:.1f} s" for k, v in compile_s.items()))
     memory = {
         "forward": temp_bytes(forward),
         "reverse (checkpointed)": temp_bytes(reverse),
-        "reverse, contact recomputed": temp_bytes(lean),
         "forward mode (jacfwd)": temp_bytes(fwd_mode),
-        "reverse without checkpointing": temp_bytes(plain),
     }
     g_rev = [float(g) for g in reverse(*x)]
     g_fwd = [float(g) for g in fwd_mode(xv)]
-    g_lean = [float(g) for g in lean(*x)]
-    agree = max(abs(a - b) / abs(b) for g in (g_rev, g_lean) for a, b in zip(g, g_fwd, strict=True))
+    fns = {
+        "forward": lambda: C.block(forward(*x)),
+        "reverse (jax.grad)": lambda: C.block(reverse(*x)),
+        "forward mode (jax.jacfwd)": lambda: C.block(fwd_mode(xv)),
+    }
+    reverse_runs = [g_rev]
+    # --quick leaves out the two reverse-mode variants, each a long compilation (the
+    # recomputed contact's gradients are tested against the stored one's in
+    # tests/test_grad.py; no-checkpointing is compiled for its memory figure alone).
+    if not args.quick:
+        lean = compiled(
+            "reverse, contact recomputed",
+            jax.grad(lambda w, d: loss(w, d, save_contact_stiffness=False), argnums=(0, 1)),
+            *x,
+        )
+        plain = jax.jit(jax.grad(lambda w, d: loss(w, d, False), argnums=(0, 1)))
+        memory["reverse, contact recomputed"] = temp_bytes(lean)
+        memory["reverse without checkpointing"] = temp_bytes(plain.lower(*x).compile())
+        reverse_runs.append([float(g) for g in lean(*x)])
+        fns["reverse, contact recomputed"] = lambda: C.block(lean(*x))
+    print("compile (trace + XLA): " + ", ".join(f"{k} {v:.1f} s" for k, v in compile_s.items()))
+    agree = max(abs(a - b) / abs(b) for g in reverse_runs for a, b in zip(g, g_fwd, strict=True))
     print(f"d loss / d (width, depth): reverse {g_rev}, forward {g_fwd} (rel diff {agree:.2g})")
     assert agree < 1e-6, "reverse and forward mode disagree"
 
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    fns = {
-        "forward": lambda: C.block(forward(*x)),
-        "reverse (jax.grad)": lambda: C.block(reverse(*x)),
-        "reverse, contact recomputed": lambda: C.block(lean(*x)),
-        "forward mode (jax.jacfwd)": lambda: C.block(fwd_mode(xv)),
-    }
     timings = C.interleaved(fns, repeats)
     rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     base = timings["forward"]["median_s"]

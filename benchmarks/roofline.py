@@ -110,7 +110,7 @@ def simulate_rate(batch: int, repeats: int, duration: float) -> dict:
         width = jnp.asarray(C.WIDTH)
         wall, cpu = _timed(lambda: C.block(one(width)), repeats)
     else:
-        defect = bj.OuterRaceDefect(np.linspace(0.1e-3, 0.6e-3, batch), C.DEPTH)
+        defect = bj.OuterRaceDefect(np.linspace(0.1e-3, 0.6e-3, batch), np.full(batch, C.DEPTH))
         wall, cpu = _timed(lambda: C.block(bj.simulate(defect, **kw).signal), repeats)
     n_sub, _ = solver_step(C.RPM, C.FS, C.STEP_DEG, C.OVERSAMPLE)
     n_internal = int(round(duration * C.FS * C.OVERSAMPLE)) + 2 * 24 * C.OVERSAMPLE
@@ -121,16 +121,20 @@ def simulate_rate(batch: int, repeats: int, duration: float) -> dict:
 def main(argv=None) -> dict:
     p = C.parser(__doc__.splitlines()[0])
     args = p.parse_args(argv)
-    repeats = args.repeats or (2 if args.quick else 5)
+    repeats = args.repeats or (1 if args.quick else 5)
     info = C.machine()
     C.print_machine(info)
     devices = jax.devices()
 
-    counts = {
-        "one trajectory f64": step_cost(None, jnp.float64),
-        "batch of 64 f64, per configuration": step_cost(64, jnp.float64),
-        "one trajectory f32": step_cost(None, jnp.float32),
-    }
+    batch = C.QUICK_CONFIGS if args.quick else 64
+    counts = {"one trajectory f64": step_cost(None, jnp.float64)}
+    # --quick counts one step of one trajectory only (the others are the same code at other
+    # shapes and dtypes, each a compilation of its own): the batch's rate is then read with
+    # the one trajectory's count.
+    batch_key = f"batch of {batch} f64, per configuration"
+    if not args.quick:
+        counts[batch_key] = step_cost(batch, jnp.float64)
+        counts["one trajectory f32"] = step_cost(None, jnp.float32)
     print("\nOne RK4 step (XLA cost analysis, 2 unrolled steps minus 1):")
     n_balls = 9
     rows = [
@@ -140,7 +144,7 @@ def main(argv=None) -> dict:
     print(C.table(rows, ["run", "flops per step", "per ball", "transcendentals"]))
 
     peaks = {}
-    for name, dtype in (("f64", np.float64), ("f32", np.float32)):
+    for name, dtype in (("f64", np.float64),) + (() if args.quick else (("f32", np.float32),)):
         peaks[f"{name}, 1 device"] = fma_peak(dtype, devices[:1], repeats)
         if len(devices) > 1:
             peaks[f"{name}, {len(devices)} devices"] = fma_peak(dtype, devices, repeats)
@@ -151,12 +155,12 @@ def main(argv=None) -> dict:
     ]
     print(C.table(rows, ["loop", "GFLOP/s", "GFLOP per core-s"]))
 
-    duration = 0.005 if args.quick else 0.05
+    duration = C.QUICK_DURATION if args.quick else 0.05
     runs = {
         "one trajectory f64": (simulate_rate(1, repeats, duration), counts["one trajectory f64"]),
-        "batch of 64 f64": (
-            simulate_rate(64, repeats, duration),
-            counts["batch of 64 f64, per configuration"],
+        f"batch of {batch} f64": (
+            simulate_rate(batch, repeats, duration),
+            counts.get(batch_key, counts["one trajectory f64"]),
         ),
     }
     peak = peaks["f64, 1 device"]["flops_per_core_s"]

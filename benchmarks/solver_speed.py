@@ -47,8 +47,8 @@ class CompileCounter:
 
 def main(argv=None) -> dict:
     args = C.parser(__doc__.splitlines()[0]).parse_args(argv)
-    duration = 0.02 if args.quick else 1.0
-    repeats = args.repeats or (2 if args.quick else 5)
+    duration = C.QUICK_DURATION if args.quick else 1.0
+    repeats = args.repeats or (1 if args.quick else 5)
     info = C.machine()
     C.print_machine(info)
     counter = CompileCounter()
@@ -65,15 +65,15 @@ def main(argv=None) -> dict:
         d = bj.OuterRaceDefect(width, depth)
         return C.block(bj.simulate(d, dtype=dtype, **{**kw, "rpm": rpm, **extra}).signal)
 
-    # Compile time: the first call of simulate (float64, a speed-traced step count), then
-    # new widths, depths and speeds must not compile again.
+    # Compile time: the first call of simulate (float64; the program the timings below run),
+    # then new widths, depths and speeds (at the same step count) must not compile again.
     before = counter.count, counter.seconds
-    t = C.time_call(lambda: run_simulate(jnp.float64, step_rpm=1800.0), repeats=1, warmup=0)
+    t = C.time_call(lambda: run_simulate(jnp.float64), repeats=1, warmup=0)
     compile_s = counter.seconds - before[1]
     first_call_s = t["median_s"]
     before = counter.count
-    for w, d, r in [(0.2e-3, 1e-6, 1700.0), (0.5e-3, 5e-6, 1790.0)]:
-        run_simulate(jnp.float64, w, d, r, step_rpm=1800.0)
+    for w, d, r in [(0.2e-3, 1e-6, 1700.0), (0.5e-3, 5e-6, 1720.0)]:
+        run_simulate(jnp.float64, w, d, r, step_rpm=C.RPM)
     recompiles = counter.count - before
     print(
         f"compile: simulate's first call {first_call_s:.2f} s, of which XLA compilation "
@@ -83,16 +83,19 @@ def main(argv=None) -> dict:
     model = bj.BearingModel.build(defect, C.RPM)
     model = jax.tree.map(lambda x: jnp.asarray(x) if isinstance(x, float) else x, model)
     y0 = model.initial_state(0.0)
+    # --quick leaves out the per-op-kernel loop: a compilation of its own, and no check
+    # (tests/test_speed.py compares the two loops).
     loops = {
         on: jax.jit(lambda m, y, on=on: integrate_rk4(m, y, dt, n_samples, n_sub, single_kernel=on))
-        for on in (True, False)
+        for on in ((True,) if args.quick else (True, False))
     }
     fns = {
         "simulate f64": lambda: run_simulate(jnp.float64),
         "simulate f32": lambda: run_simulate(jnp.float32),
         "integrate_rk4 single kernel": lambda: C.block(loops[True](model, y0)),
-        "integrate_rk4 per-op kernels": lambda: C.block(loops[False](model, y0)),
     }
+    if False in loops:
+        fns["integrate_rk4 per-op kernels"] = lambda: C.block(loops[False](model, y0))
     have_numba = _peers.numba_available()
     if have_numba:
         errs = _peers.check_numba()

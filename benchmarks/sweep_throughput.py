@@ -26,14 +26,21 @@ import _peers  # noqa: E402
 import bearing_jax as bj  # noqa: E402
 from bearing_jax.simulate import solver_step  # noqa: E402
 
+# What --quick leaves out: the runs that add a compilation but no check (the split runs use
+# 512-bit vectors; float32 and the per-op kernels are compared in tests/test_batched.py and
+# tests/test_speed.py).
+QUICK_SKIPS = ("f32", "512-bit", "per-op")
+
 
 def main(argv=None) -> dict:
     p = C.parser(__doc__.splitlines()[0])
-    p.add_argument("--configs", type=int, default=64, help="configurations in the batch")
+    p.add_argument(
+        "--configs", type=int, default=None, help="configurations in the batch (64; --quick 8)"
+    )
     args = p.parse_args(argv)
-    duration = 0.005 if args.quick else 0.1
-    repeats = args.repeats or (2 if args.quick else 3)
-    n_configs = args.configs
+    duration = C.QUICK_DURATION if args.quick else 0.1
+    repeats = args.repeats or (1 if args.quick else 3)
+    n_configs = args.configs or (C.QUICK_CONFIGS if args.quick else 64)
     info = C.machine()
     C.print_machine(info)
 
@@ -54,7 +61,10 @@ def main(argv=None) -> dict:
     w64, d64 = jnp.asarray(grid[:, 0]), jnp.asarray(grid[:, 1])
     w32, d32 = w64.astype(jnp.float32), d64.astype(jnp.float32)
     f64, f32 = batched(jnp.float64), batched(jnp.float32)
-    one = jax.jit(lambda w, d: signal(w, d, jnp.float64))
+
+    def one(width, depth):
+        # Called directly, as solver_speed.py times it (the same compiled program).
+        return bj.simulate(bj.OuterRaceDefect(width, depth), dtype=jnp.float64, **kw).signal
 
     def batch_minor(vector_width=None):
         options = {} if vector_width is None else {"xla_cpu_prefer_vector_width": vector_width}
@@ -73,7 +83,7 @@ def main(argv=None) -> dict:
         ref = np.asarray(one(w64[i], d64[i]))
         err = np.linalg.norm(check[i] - ref) / np.linalg.norm(ref)
         assert err < 1e-10, f"vmapped and single runs differ: {err:.3g}"
-    for f in (minor, minor512):
+    for f in (minor,) if args.quick else (minor, minor512):
         err = np.max(np.abs(np.asarray(f(w64, d64)) - np.asarray(f64(w64, d64))))
         assert err < 1e-10 * np.max(np.abs(check)), f"batch-minor and vmap differ: {err:.3g}"
 
@@ -99,11 +109,15 @@ def main(argv=None) -> dict:
         f"vmap {n_configs} f32": lambda: C.block(f32(w32, d32)),
         "single trajectory f64": lambda: C.block(one(w64[0], d64[0])),
     }
+    if args.quick:
+        fns = {k: v for k, v in fns.items() if not any(s in k for s in QUICK_SKIPS)}
     configs = {k: (n_configs if k.startswith(("vmap", "batched")) else 1) for k in fns}
     n_sub, dt = solver_step(C.RPM, C.FS, C.STEP_DEG, C.OVERSAMPLE)
     n_samples = int(round(duration * C.FS * C.OVERSAMPLE)) + 2 * 24 * C.OVERSAMPLE
     steps = n_samples * n_sub  # per configuration, as simulate runs them
-    if _peers.numba_available():
+    # --quick leaves out the numba peer: solver_speed.py's quick run checks it (its
+    # compilation is the costliest part of a quick run).
+    if _peers.numba_available() and not args.quick:
         errs = _peers.check_numba()
         print(f"numba peer agrees with bearing_jax: max rel diff {errs}")
         run = _peers.numba_rk4()
@@ -112,7 +126,7 @@ def main(argv=None) -> dict:
         fns["numba softplus"] = lambda: run(y0, dt, n_samples, n_sub, prm, False)
         fns["numba hard max"] = lambda: run(y0, dt, n_samples, n_sub, prm, True)
         configs["numba softplus"] = configs["numba hard max"] = 1
-    else:
+    elif not args.quick:
         print("numba not installed (pip install -e '.[bench]'): numba peers skipped")
 
     timings = C.interleaved(fns, repeats)

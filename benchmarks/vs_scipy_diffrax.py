@@ -47,7 +47,7 @@ def line_amplitudes(accel_y: np.ndarray, bpfo: float) -> np.ndarray:
 
 def main(argv=None) -> dict:
     args = C.parser(__doc__.splitlines()[0]).parse_args(argv)
-    duration = 0.02 if args.quick else 0.2
+    duration = C.QUICK_DURATION if args.quick else 0.2
     repeats = args.repeats or (1 if args.quick else 3)
     info = C.machine()
     C.print_machine(info)
@@ -80,9 +80,13 @@ def main(argv=None) -> dict:
         return float(np.max(np.abs(lines(ys) - ref) / ref))
 
     # Steps (deg of shaft rotation) up to one internal sample (0.22 deg at 1750 rpm).
+    # --quick: one setting per method, and Tsit5 alone of the adaptive diffrax solvers (Dopri5
+    # is the same code path, a compilation of its own).
+    adaptive_solvers = {"diffrax Tsit5": diffrax.Tsit5(), "diffrax Dopri5": diffrax.Dopri5()}
     if args.quick:
-        steps_deg = [0.01, 0.22]
+        steps_deg = [C.STEP_DEG]  # solver_speed.py's loop: the same compiled program
         rtols = [1e-6]
+        del adaptive_solvers["diffrax Dopri5"]
     else:
         steps_deg = [0.01, 0.02, 0.04, 0.08, 0.16, 0.22]
         rtols = [1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
@@ -138,7 +142,7 @@ def main(argv=None) -> dict:
         record("diffrax RK4 tableau", f"{step:g} deg", sec, ys, comp, n * n_sub)
 
     # diffrax adaptive: rtol/atol traced, so one compilation serves the ladder.
-    for name, solver in (("diffrax Tsit5", diffrax.Tsit5()), ("diffrax Dopri5", diffrax.Dopri5())):
+    for name, solver in adaptive_solvers.items():
 
         def adaptive(m, y, rtol, atol, solver=solver):
             sol = diffrax.diffeqsolve(

@@ -46,8 +46,8 @@ def test_benchmark_quick_mode_runs(name, tmp_path):
 
 def test_single_kernel_loop_is_compiled_and_changes_nothing():
     # The single-kernel CPU loop rests on an XLA:CPU attribute (see bearing_jax.solver): check
-    # that it still reaches the compiled program, forward and reverse, and that the results
-    # equal the per-op-kernel loop's to rounding.
+    # that it still reaches the compiled program, forward and reverse, and that the forward
+    # results equal the per-op-kernel loop's to rounding.
     import jax
     import jax.numpy as jnp
 
@@ -57,7 +57,7 @@ def test_single_kernel_loop_is_compiled_and_changes_nothing():
     def energy(depth, single_kernel):
         model = bj.BearingModel.build(bj.OuterRaceDefect(0.356e-3, depth), 1750.0)
         ys = integrate_rk4(
-            model, model.initial_state(0.0), 1e-6, 40, 20, single_kernel=single_kernel
+            model, model.initial_state(0.0), 1e-6, 8, 20, single_kernel=single_kernel
         )
         return jnp.mean(ys[:, 7] ** 2)
 
@@ -77,10 +77,14 @@ def test_single_kernel_loop_is_compiled_and_changes_nothing():
         return loops
 
     # One loop in a kernel for the forward sweep; reverse mode adds the backward sweep (the
-    # sub-steps recomputed and transposed), which must be one kernel too.
-    for fn, n_sweeps in ((energy, 1), (jax.grad(energy), 2)):
-        fn = jax.jit(fn, static_argnums=1)
-        loops = sweeps(fn.lower(3e-6, True).compile().as_text())
+    # sub-steps recomputed and transposed), which must be one kernel too. (That reverse mode's
+    # values are right is tested against finite differences in test_grad.py; its per-op-kernel
+    # program is not compiled here, the costliest compilation of this test.)
+    compiled = {}
+    for name, fn, n_sweeps in (("forward", energy, 1), ("reverse", jax.grad(energy), 2)):
+        compiled[name] = jax.jit(fn, static_argnums=1).lower(3e-6, True).compile()
+        loops = sweeps(compiled[name].as_text())
         assert len(loops) >= n_sweeps and all(in_kernel for in_kernel, _ in loops), loops
-        on, off = float(fn(3e-6, True)), float(fn(3e-6, False))
-        assert abs(on - off) <= 1e-12 * abs(off)
+    on = float(compiled["forward"](3e-6))
+    off = float(jax.jit(energy, static_argnums=1)(3e-6, False))
+    assert abs(on - off) <= 1e-12 * abs(off)
