@@ -9,7 +9,8 @@ few ulp in float64 (tests/test_contact.py, tests/test_model.py), so the physics 
 (`model`, `contact`, `defects`) call them as if they were `jnp.sin` or `jax.nn.softplus`:
 
 - `sin_cos`: fdlibm's kernels (Cody-Waite reduction, minimax polynomials);
-- `smooth_max0` (softplus) and `logistic`: exp and log1p as Taylor polynomials;
+- `smooth_max0` (softplus) and `logistic`: exp as a Taylor polynomial, log1p as fdlibm's
+  minimax polynomial after reduction to [sqrt(2)/2, sqrt(2)];
 - `floor_remainder`: a remainder from `floor` (`jnp.mod` lowers to a libm `fmod`);
 - `single_kernel_call`: compiles one sample's RK4 sub-steps into a single XLA:CPU kernel,
   through XLA:CPU internals (jaxlib 0.10; tests/test_speed.py checks it still works).
@@ -114,9 +115,9 @@ def _sin_cos_jvp(primals, tangents):
 
 # Softplus without libm calls. XLA:CPU evaluates exp and log1p element by element through
 # library routines (~10 ns per ball and evaluation, half of an RK4 step's time); the same
-# function written as polynomials in plain arithmetic vectorises. Coefficients are Taylor's,
-# truncated where the next term is below the dtype's rounding; Estrin's scheme keeps the
-# dependency chains short. Agreement with jax.nn.softplus: within 3 ulp in float64 (tested).
+# function written as polynomials in plain arithmetic vectorises. exp's coefficients are
+# Taylor's, truncated where the next term is below the dtype's rounding (log1p's: see
+# `_log1p_exp_neg`); Estrin's scheme keeps the dependency chains short. Agreement with jax.nn.softplus: within 3 ulp in float64 (tested).
 # ln 2 split in two, so that k * hi is exact for every k the exponent range allows: fdlibm's
 # split for float64, Cephes' for float32.
 _LN2_SPLIT = {
@@ -154,13 +155,39 @@ def _exp_neg(a: Array) -> Array:
     return p * jax.lax.bitcast_convert_type(bits, a.dtype)
 
 
-def _log1p_unit(w: Array) -> Array:
-    """log1p(w) for 0 <= w <= 1, as 2 atanh(s), s = w / (2 + w) <= 1/3: a series in s^2."""
-    # Faster than a division-free polynomial in w of the same accuracy (degree 20): the
-    # series in s^2 needs fewer terms, which outweighs its one division.
-    s = w / (2.0 + w)
-    n_terms = 18 if w.dtype == jnp.float64 else 8
-    return 2.0 * s * _estrin(s * s, [1.0 / (2 * k + 1) for k in range(n_terms)])
+# fdlibm's log kernel: for sqrt(2)/2 <= 1 + f <= sqrt(2), log(1 + f) = s (2 + R(s^2)) with
+# s = f / (2 + f), |s| <= 0.1716, and R these minimax coefficients (error below 2^-58.45).
+_LOG_R = (
+    6.666666666666735130e-01,
+    3.999999999940941908e-01,
+    2.857142874366239149e-01,
+    2.222219843214978396e-01,
+    1.818357216161805012e-01,
+    1.531383769920937332e-01,
+    1.479819860511658591e-01,
+)
+# exp(-a) > sqrt(2) - 1 exactly where a < -log(sqrt(2) - 1) = asinh(1).
+_ASINH_ONE = math.asinh(1.0)
+
+
+def _log1p_exp_neg(a: Array, w: Array) -> Array:
+    """log1p(w) for w = exp(-a), a >= 0 (so 0 < w <= 1)."""
+    if w.dtype != jnp.float64:
+        # 2 atanh(s), s = w / (2 + w) <= 1/3: a series in s^2.
+        s = w / (2.0 + w)
+        return 2.0 * s * _estrin(s * s, [1.0 / (2 * k + 1) for k in range(8)])
+    # 1 + w = 2^k (1 + f) with 1 + f in [sqrt(2)/2, sqrt(2)]: k = 1 where w > sqrt(2) - 1,
+    # f = (w - 1) / 2 (within half an ulp of f). Seven terms of fdlibm's polynomial instead
+    # of eighteen of the series on [0, 1/3]: 10 % fewer operations per RK4 step. The split
+    # reads a, not w: a test of w made XLA:CPU copy the exp polynomial into a second fusion
+    # (16 % more operations per step).
+    upper = a < _ASINH_ONE
+    f = jnp.where(upper, 0.5 * w - 0.5, w)
+    s = f / (2.0 + f)
+    z = s * s
+    log = s * (2.0 + z * _estrin(z, _LOG_R))
+    hi, lo = _LN2_SPLIT[w.dtype]
+    return jnp.where(upper, hi + (log + lo), log)
 
 
 @jax.custom_jvp
@@ -182,8 +209,9 @@ def _logistic_jvp(primals, tangents):
 
 def _softplus_parts(u: Array) -> tuple[Array, Array]:
     """softplus(u) = log(1 + e^u), and w = exp(-|u|)."""
-    w = _exp_neg(jnp.abs(u))
-    return jnp.maximum(u, 0.0) + _log1p_unit(w), w
+    a = jnp.abs(u)
+    w = _exp_neg(a)
+    return jnp.maximum(u, 0.0) + _log1p_exp_neg(a, w), w
 
 
 @jax.custom_jvp
