@@ -117,7 +117,8 @@ def _sin_cos_jvp(primals, tangents):
 # library routines (~10 ns per ball and evaluation, half of an RK4 step's time); the same
 # function written as polynomials in plain arithmetic vectorises. exp's coefficients are
 # Taylor's, truncated where the next term is below the dtype's rounding (log1p's: see
-# `_log1p_exp_neg`); Estrin's scheme keeps the dependency chains short. Agreement with jax.nn.softplus: within 3 ulp in float64 (tested).
+# `_log1p_exp_neg`); Estrin's scheme keeps the dependency chains short. Agreement with
+# jax.nn.softplus: within 3 ulp in float64 (tested).
 # ln 2 split in two, so that k * hi is exact for every k the exponent range allows: fdlibm's
 # split for float64, Cephes' for float32.
 _LN2_SPLIT = {
