@@ -7,9 +7,8 @@ import math
 import os
 import warnings
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -28,6 +27,9 @@ from .devices import shard_over_devices
 from .geometry import BearingGeometry, bearing
 from .model import BearingModel, ModelParameters
 from .solver import AbstractSolver, as_solver
+
+if TYPE_CHECKING:
+    import diffrax
 
 DEFAULT_STEP_DEG = 0.01  # the paper's step: 0.01 deg of shaft rotation
 DEFAULT_SETTLE = 0.01  # s simulated and dropped before the first output sample

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import abc
 import math
+from typing import TYPE_CHECKING
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -25,6 +25,9 @@ from ._kernels import SINGLE_KERNEL_AVAILABLE, single_kernel_call
 from ._progress import ProgressMeter
 from .contact import CONTACT_STIFFNESS
 from .model import BearingModel, vector_field
+
+if TYPE_CHECKING:  # diffrax is imported where it is used: it adds about 1 s to every import
+    import diffrax
 
 TWO_PI = 2.0 * math.pi
 
@@ -147,6 +150,8 @@ def as_solver(solver: AbstractSolver | diffrax.AbstractSolver | None) -> Abstrac
         return RK4()
     if isinstance(solver, AbstractSolver):
         return solver
+    import diffrax
+
     if isinstance(solver, diffrax.AbstractSolver):
         return Diffrax(solver)
     raise TypeError(
@@ -363,6 +368,8 @@ def integrate_diffrax(
     The angles are not wrapped here (use float64). Errors are controlled by a PID controller
     at `rtol`/`atol` (per state entry, SI units: positions are ~1e-5 m, hence the small atol).
     """
+    import diffrax
+
     ts = t0 + sample_dt * jnp.arange(1, n_samples + 1, dtype=y0.dtype)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(vector_field),
