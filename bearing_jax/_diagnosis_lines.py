@@ -77,9 +77,11 @@ def line_specs(geometry: BearingGeometry, n_harmonics: int) -> list[LineSpec]:
     return specs
 
 
-@jax.jit
-def _band_spectrum(y, fs, f_lo, f_hi):
-    return sg.squared_envelope_spectrum(y, fs, (f_lo, f_hi), window="hann")
+@functools.partial(jax.jit, static_argnames=("n_segments",))
+def _band_spectrum(y, fs, f_lo, f_hi, n_segments: int = 1):
+    if n_segments == 1:
+        return sg.squared_envelope_spectrum(y, fs, (f_lo, f_hi), window="hann")
+    return sg.averaged_squared_envelope_spectrum(y, fs, (f_lo, f_hi), n_segments=n_segments)
 
 
 _CONTEXT_BINS = 50  # the local median's half-width, as `signal.prominence_db`'s default
@@ -136,6 +138,7 @@ class Reading(NamedTuple):
     lines: dict[str, list[Line]]  # family (and "shaft") -> lines at its best speed
     shaft_rpm: float | None  # speed of the shaft lines, where visible
     ceiling: dict[str, float]  # family -> its evidence's best over the decoy windows (dB)
+    n_segments: int = 1  # segments the SES was averaged over
 
 
 def _family_evidence(strength: np.ndarray) -> np.ndarray:
@@ -219,9 +222,11 @@ def _clashes(hz_per_rpm, family, weight, scales, grid, df) -> dict[str, np.ndarr
     return out
 
 
-def read_band(y, fs, rpm, band, tolerance, n_harmonics, method, specs) -> Reading:
-    freqs, spectrum = _band_spectrum(y, fs, band[0], band[1])
-    df = fs / y.shape[-1]
+def read_band(y, fs, rpm, band, tolerance, n_harmonics, method, specs, n_segments=1) -> Reading:
+    """Every family's evidence, lines and noise ceiling in one band's SES (`n_segments > 1`:
+    the SES averaged over that many segments, `signal.averaged_squared_envelope_spectrum`)."""
+    freqs, spectrum = _band_spectrum(y, fs, band[0], band[1], n_segments)
+    df = fs / (y.shape[-1] // n_segments)
     hz_per_rpm = np.array([s.hz_per_rpm for s in specs])
     family = np.array([s.family for s in specs])
     weight = np.array([s.weight for s in specs])
@@ -262,4 +267,4 @@ def read_band(y, fs, rpm, band, tolerance, n_harmonics, method, specs) -> Readin
     lines["shaft"] = [
         Line(specs[c].name, float(hz[j_shaft, c]), float(prom[j_shaft, c])) for c in shaft
     ]
-    return Reading(method, band, evidence, family_rpm, lines, shaft_rpm, ceiling)
+    return Reading(method, band, evidence, family_rpm, lines, shaft_rpm, ceiling, n_segments)

@@ -119,6 +119,11 @@ __all__ = [
     "CALLS",
     "COMPETING_DB",
     "NOISE_MARGIN_DB",
+    "AVERAGED_NOISE_MARGIN_DB",
+    "AVERAGED_SEGMENTS",
+    "AVERAGED_THRESHOLD_DB",
+    "MIN_AVERAGED_SEGMENTS",
+    "SEGMENT_CAGE_REVOLUTIONS",
     "UNCERTAIN",
     "MIN_SAMPLES",
     "VARYING_COMPLIANCE_HARMONICS",
@@ -126,6 +131,7 @@ __all__ = [
     "SHAFT_VISIBLE_DB",
     "Diagnosis",
     "Line",
+    "averaged_segments",
     "candidate_bands",
     "decoy_scales",
     "confidence_from_margin",
@@ -189,6 +195,35 @@ its ball-fault records 222, 223 and 226, whose 2 BSF lines are too smeared to sc
 envelope of constant height over a fraction q of the time gives 1 / q - 2."""
 
 
+AVERAGED_SEGMENTS = 8
+"""Segments the averaged squared envelope spectrum is cut into (at most)."""
+
+SEGMENT_CAGE_REVOLUTIONS = 3.0
+"""Fewest cage revolutions a segment of the averaged SES holds: its bins are then at most FTF / 3
+wide, so that the cage-rate sidebands `k 2BSF -+ FTF` lie 3 bins from their carrier, outside
+its Hann main lobe (+-2 bins)."""
+
+MIN_AVERAGED_SEGMENTS = 4
+"""Fewest segments an averaged SES is read with; a shorter record has no averaged reading."""
+
+AVERAGED_THRESHOLD_DB = 5.0
+"""Averaged-SES evidence (dB) the ball family needs for a ball call from that reading. Any
+family's averaged evidence of Gaussian noise (white, AR(1)-coloured, amplitude-modulated at fr
+and 2 fr, or with 19 shaft-harmonic tones; 2 and 10 s at 12 and 48 kHz; 6205, 6203 and MFPT
+geometry; 42 records) stays at or below 3.6 dB, the ball's at or below 3.1 dB, and every
+family's of the healthy CWRU record 97 at or below 3.6 dB."""
+
+AVERAGED_NOISE_MARGIN_DB = 1.0
+"""The ball's averaged evidence must stand this far (dB) over its averaged noise ceiling (the
+same statistic at the decoy speeds) for a ball call from the averaged SES; Gaussian noise
+stays within 0.5 dB of it."""
+
+
+def _rounded_or_none(values: dict[str, float]) -> dict[str, float | None]:
+    """dB values rounded to 0.01 for the JSON, NaN as None (`null`)."""
+    return {k: None if math.isnan(v) else round(float(v), 2) for k, v in values.items()}
+
+
 class Diagnosis(eqx.Module):
     """Result of `diagnose` (plain Python values).
 
@@ -222,6 +257,12 @@ class Diagnosis(eqx.Module):
         noise_ceiling_db: each family's noise ceiling (dB), the same statistic as its
             evidence read at the decoy speeds, in the band where it had its evidence; NaN
             where no decoy window was free of predicted lines.
+        averaged_evidence_db: each family's evidence (dB) in the averaged SES (the SES
+            averaged over `averaged_segments` segments, every main band of both views); NaN
+            where the record is too short for one.
+        averaged_ceiling_db: each family's noise ceiling (dB) in the averaged SES.
+        resolution: "averaged" where the call is a ball fault read off the averaged SES (band,
+            speed and lines are then that reading's), else "full".
     """
 
     fault: str
@@ -241,13 +282,17 @@ class Diagnosis(eqx.Module):
     family_band: dict[str, tuple[str, tuple[float, float]]] = eqx.field(default_factory=dict)
     candidates: tuple[str, ...] = ()
     noise_ceiling_db: dict[str, float] = eqx.field(default_factory=dict)
+    averaged_evidence_db: dict[str, float] = eqx.field(default_factory=dict)
+    averaged_ceiling_db: dict[str, float] = eqx.field(default_factory=dict)
+    resolution: str = "full"
 
     def as_dict(self) -> dict:
         """The JSON form `{fault, confidence, rpm, fs, band_hz, view, evidence_db,
         threshold_db, family_rpm, bearing, kurtosis, candidates, noise_ceiling_db,
-        family_band: {family: {view, band_hz}}, lines: [{name, hz, prominence_db}]}`, in
+        family_band: {family: {view, band_hz}}, resolution, averaged_evidence_db,
+        averaged_ceiling_db, averaged_threshold_db, lines: [{name, hz, prominence_db}]}`, in
         plain Python numbers rounded for reading (`view` is `method`: "prewhitened" or "raw";
-        a NaN noise ceiling is `null`)."""
+        a NaN noise ceiling or averaged value is `null`)."""
         return {
             "fault": self.fault,
             "confidence": round(float(self.confidence), 4),
@@ -261,14 +306,15 @@ class Diagnosis(eqx.Module):
             "bearing": self.bearing,
             "kurtosis": round(float(self.kurtosis), 3),
             "candidates": list(self.candidates),
-            "noise_ceiling_db": {
-                k: None if math.isnan(v) else round(float(v), 2)
-                for k, v in self.noise_ceiling_db.items()
-            },
+            "noise_ceiling_db": _rounded_or_none(self.noise_ceiling_db),
             "family_band": {
                 f: {"view": view, "band_hz": [round(float(b), 2) for b in band]}
                 for f, (view, band) in self.family_band.items()
             },
+            "resolution": self.resolution,
+            "averaged_evidence_db": _rounded_or_none(self.averaged_evidence_db),
+            "averaged_ceiling_db": _rounded_or_none(self.averaged_ceiling_db),
+            "averaged_threshold_db": AVERAGED_THRESHOLD_DB,
             "lines": [
                 {
                     "name": line.name,
@@ -278,6 +324,11 @@ class Diagnosis(eqx.Module):
                 for line in self.lines
             ],
         }
+
+    @property
+    def averaged_threshold_db(self) -> float:
+        """The averaged-SES evidence (dB) a ball call from that reading needs."""
+        return AVERAGED_THRESHOLD_DB
 
     @property
     def finding(self) -> str:
@@ -371,8 +422,20 @@ def outer_band_min_hz(
     return min(VARYING_COMPLIANCE_HARMONICS * bpfo, fs / 4.0)
 
 
+def averaged_segments(
+    bearing: str | BearingGeometry, rpm: float, fs: float, n: int, rpm_tolerance: float = 0.01
+) -> int:
+    """Segments the averaged SES of `n` samples is cut into: `AVERAGED_SEGMENTS`, fewer where a
+    segment would hold under `SEGMENT_CAGE_REVOLUTIONS` cage revolutions (at the lowest speed
+    searched), and 0 (no averaged reading) where that leaves fewer than
+    `MIN_AVERAGED_SEGMENTS`."""
+    ftf = float(fault_frequencies(_geometry(bearing), rpm * (1.0 - rpm_tolerance)).ftf)
+    m = min(AVERAGED_SEGMENTS, math.floor(n / fs * ftf / SEGMENT_CAGE_REVOLUTIONS))
+    return int(m) if m >= MIN_AVERAGED_SEGMENTS else 0
+
+
 def _read_view(
-    x, fs, rpm, geometry, tolerance, n_harmonics, method, specs
+    x, fs, rpm, geometry, tolerance, n_harmonics, method, specs, segments=(1,)
 ) -> tuple[list[Reading], float]:
     """Every candidate band's reading, and the kurtosis of the most impulsive band. The outer
     family has no evidence in a band starting below `outer_band_min_hz`; where the raw view's
@@ -393,8 +456,10 @@ def _read_view(
     cuts = {(outer_min, b[1]) for b in bands if b[0] < outer_min and b[1] - outer_min >= bw_min}
     cuts -= set(outer_only)
     readings = []
-    for b in bands + outer_only + sorted(cuts):
-        r = read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs)
+    reads = [(b, 1) for b in bands + outer_only + sorted(cuts) if 1 in segments]
+    reads += [(b, m) for m in segments if m > 1 for b in bands]  # averaged: the main bands
+    for b, m in reads:
+        r = read_band(y, fs, rpm, b, tolerance, n_harmonics, method, specs, m)
         if b in outer_only or b in cuts:
             keep = {"outer"}
         else:
@@ -529,7 +594,12 @@ def diagnose(
 
     specs = line_specs(geometry, n_harmonics)
     methods = ("prewhitened", "raw") if method == "auto" else (method,)
-    views = [_read_view(x, fs, rpm, geometry, tolerance, n_harmonics, m, specs) for m in methods]
+    n_avg = averaged_segments(geometry, rpm, fs, x.size, tolerance)
+    segments = (1, n_avg) if n_avg else (1,)
+    views = [
+        _read_view(x, fs, rpm, geometry, tolerance, n_harmonics, m, specs, segments)
+        for m in methods
+    ]
     readings = [r for view, _ in views for r in view]
     kurtosis = max(k for _, k in views)
     return Diagnosis(
@@ -557,6 +627,10 @@ def confidence_from_margin(margin_db: float, fault: str = "outer", kurtosis: flo
 def _decide(readings: list[Reading], threshold_db: float, rpm: float, kurtosis: float) -> dict:
     """The decision (module docstring) from every view and band's reading: the `Diagnosis`
     fields it determines."""
+    averaged = [r for r in readings if r.n_segments > 1]
+    readings = [r for r in readings if r.n_segments == 1]
+    avg_evidence = {f: max((r.evidence[f] for r in averaged), default=math.nan) for f in FAMILIES}
+    avg_ceiling = {f: _ceiling(averaged, f) for f in FAMILIES}
     best = {f: max(readings, key=lambda r, f=f: r.evidence[f]) for f in FAMILIES}
     evidence = {f: best[f].evidence[f] for f in FAMILIES}
     ceiling = {f: _ceiling(readings, f) for f in FAMILIES}
@@ -586,7 +660,21 @@ def _decide(readings: list[Reading], threshold_db: float, rpm: float, kurtosis: 
             fault, candidates = "none", ()
             margin = threshold_db - evidence[top]
             rpm_out = reading.shaft_rpm if reading.shaft_rpm is not None else rpm
+    averaged_margin = _averaged_ball_margin(avg_evidence, avg_ceiling)
+    resolution = "full"
+    if (
+        fault in ("none", UNCERTAIN, "ball")
+        and averaged_margin is not None
+        and (fault != "ball" or averaged_margin > margin)
+    ):
+        # The ball's lines stand out of the averaged SES (module docstring): a ball fault,
+        # with the margin of whichever SES shows it more clearly.
+        fault, candidates, margin, resolution = "ball", ("ball",), averaged_margin, "averaged"
+        reading = max(averaged, key=lambda r: r.evidence["ball"])
+        ranked = ["ball", *(f for f in ranked if f != "ball")]
+        rpm_out = reading.family_rpm["ball"]
     return dict(
+        resolution=resolution,
         fault=fault,
         candidates=candidates,
         confidence=confidence_from_margin(margin, fault, kurtosis),
@@ -598,7 +686,29 @@ def _decide(readings: list[Reading], threshold_db: float, rpm: float, kurtosis: 
         family_rpm=family_rpm,
         method=reading.method,
         family_band={f: (best[f].method, tuple(map(float, best[f].band_hz))) for f in FAMILIES},
+        averaged_evidence_db=avg_evidence,
+        averaged_ceiling_db=avg_ceiling,
     )
+
+
+def _averaged_ball_margin(evidence: dict[str, float], ceiling: dict[str, float]) -> float | None:
+    """The margin (dB) of a ball call from the averaged SES: the smallest of the ball's
+    averaged evidence over `AVERAGED_THRESHOLD_DB`, over its averaged noise ceiling and over
+    the other families' averaged evidence; None where one of those falls short
+    (`AVERAGED_THRESHOLD_DB`, `AVERAGED_NOISE_MARGIN_DB`, `COMPETING_DB`) or where there is no
+    averaged reading (NaN evidence or ceiling)."""
+    ball = evidence["ball"]
+    others = max(evidence[f] for f in FAMILIES if f != "ball")
+    over_ceiling = ball - ceiling["ball"]
+    if not (math.isfinite(ball) and math.isfinite(over_ceiling)):
+        return None
+    if (
+        ball < AVERAGED_THRESHOLD_DB
+        or over_ceiling < AVERAGED_NOISE_MARGIN_DB
+        or ball - others < COMPETING_DB
+    ):
+        return None
+    return min(ball - AVERAGED_THRESHOLD_DB, over_ceiling, ball - others)
 
 
 def _ceiling(readings: list[Reading], family: str) -> float:

@@ -51,6 +51,7 @@ __all__ = [
     "sidebands",
     "spectral_kurtosis",
     "squared_envelope_spectrum",
+    "averaged_squared_envelope_spectrum",
 ]
 
 # ---------------------------------------------------------------------------------------------
@@ -231,6 +232,47 @@ def squared_envelope_spectrum(
     `1 + m**2/2 + 2 m cos(2 pi f_m t) + (m**2/2) cos(4 pi f_m t)`, so the line at `f_m` reads `2 m`.
     """
     return _envelope_spectrum(x, fs, band, window, edge_hz, True)
+
+
+@functools.partial(jax.jit, static_argnames=("n_segments",))
+def averaged_squared_envelope_spectrum(
+    x: ArrayLike, fs: ArrayLike, band: tuple[ArrayLike, ArrayLike] | None = None, *, n_segments: int
+) -> tuple[Array, Array]:
+    """Squared envelope spectrum averaged over segments (Welch's method on the squared envelope).
+
+    The squared envelope of `x` (band-passed to `band` first, as `squared_envelope_spectrum`) is
+    cut into `2 * n_segments - 1` segments of `n // n_segments` samples overlapping by half; each
+    has its mean removed and a Hann window applied, and the result is the square root of their
+    mean power spectrum, normalised as `squared_envelope_spectrum`'s (a component
+    `a cos(2 pi f t)` on a bin reads `a`). The resolution is `n_segments` times coarser and the
+    noise's scatter from bin to bin much smaller: a line broadened by random modulation (wider
+    than the full record's bin) stands out more steadily, a stable line by
+    `10 log10(n_segments)` dB less over the noise.
+
+    **Returns:** `(freqs_hz, spectrum)`, with `seg // 2 + 1` bins spaced `fs / seg` Hz,
+    `seg = n // n_segments`.
+    """
+    x = jnp.asarray(x)
+    n = x.shape[-1]
+    if isinstance(n_segments, bool) or int(n_segments) != n_segments or n_segments < 1:
+        raise ValueError(f"n_segments must be a positive integer, got {n_segments!r}")
+    seg = n // int(n_segments)
+    if seg < 4:
+        raise ValueError(f"{n} samples are too few for {n_segments} segments")
+    y = _maybe_bandpass(x, fs, band, None)
+    env = _abs2(analytic_signal(y))
+    hop = seg // 2
+    starts = jnp.arange(2 * int(n_segments) - 1) * hop
+    idx = starts[:, None] + jnp.arange(seg)[None, :]
+    pieces = env[..., idx]
+    pieces = pieces - jnp.mean(pieces, axis=-1, keepdims=True)
+    w = _hann(seg)
+    spec = jnp.fft.rfft(pieces * w, axis=-1) / jnp.sum(w)
+    power = jnp.mean(_abs2(spec), axis=-2)
+    fold = jnp.full(seg // 2 + 1, 2.0).at[0].set(1.0)
+    if seg % 2 == 0:
+        fold = fold.at[-1].set(1.0)
+    return _rfft_freqs(seg, fs), _safe_sqrt(power) * fold
 
 
 def envelope_spectrum(x, fs, band=None, *, window=None, edge_hz=None) -> tuple[Array, Array]:

@@ -151,6 +151,9 @@ def _call(d, truth: str) -> dict:
         "right": d.fault == truth,
         "in_candidates": d.fault == UNCERTAIN and truth in d.candidates,
         "noise_ceiling_db": {k: float(v) for k, v in d.noise_ceiling_db.items()},
+        "averaged_evidence_db": {k: float(v) for k, v in d.averaged_evidence_db.items()},
+        "averaged_ceiling_db": {k: float(v) for k, v in d.averaged_ceiling_db.items()},
+        "resolution": d.resolution,
     }
 
 

@@ -18,6 +18,8 @@ import bearing_jax as bj
 from bearing_jax._diagnosis_lines import Reading
 from bearing_jax.data import Recording, load_recording
 from bearing_jax.diagnose import (
+    AVERAGED_NOISE_MARGIN_DB,
+    AVERAGED_THRESHOLD_DB,
     COMPETING_DB,
     DEFAULT_THRESHOLD_DB,
     NOISE_MARGIN_DB,
@@ -53,10 +55,12 @@ EXPECTED = {
     135: "outer",
     234: "outer",
 }
+BALL_RECORDS = (222, 223, 226)
 JSON_KEYS = {
     "fault", "confidence", "rpm", "fs", "band_hz", "lines", "view", "evidence_db",
     "threshold_db", "family_rpm", "bearing", "kurtosis", "family_band", "candidates",
-    "noise_ceiling_db",
+    "noise_ceiling_db", "resolution", "averaged_evidence_db", "averaged_ceiling_db",
+    "averaged_threshold_db",
 }  # fmt: skip
 CLI_JSON_KEYS = JSON_KEYS | {"recording", "warnings", "geometry"}
 
@@ -129,6 +133,78 @@ def test_ball_impacts_modulated_at_cage_rate():
     assert d.confidence > 0.5
 
 
+def wandering(x, dwell_s, seed):
+    """`x` gated on and off at random, for exponentially distributed spells of mean `dwell_s`
+    seconds: a ball defect that meets the races only while the ball's wandering spin axis
+    keeps it on their contact tracks."""
+    rng = np.random.default_rng(seed)
+    gate = np.zeros(x.size)
+    i, on = 0, True
+    while i < x.size:
+        k = int(rng.exponential(dwell_s) * FS) + 1
+        gate[i : i + k] = on
+        i, on = i + k, not on
+    return x * gate
+
+
+def test_ball_impacts_that_come_and_go_are_read_off_the_averaged_spectrum():
+    # 2 BSF impacts modulated at FTF that come and go (0.2 s spells) with 5 % jitter, in
+    # noise 5 times their rms: the smeared lines stay under the threshold of the full
+    # spectrum, where the call would be "uncertain", and stand out of the averaged one.
+    rng = np.random.default_rng(3)
+    clean = impacts(2 * FREQS["bsf"], modulation_hz=FREQS["ftf"], jitter=0.05, noise=0.0, seed=3)
+    clean = wandering(clean, 0.2, 3)
+    x = clean + 5.0 * np.std(clean) * rng.standard_normal(clean.size)
+    d = diagnose(x, FS, RPM)
+    assert d.evidence_db["ball"] < DEFAULT_THRESHOLD_DB
+    assert d.evidence_db["ball"] >= d.noise_ceiling_db["ball"] + NOISE_MARGIN_DB
+    avg, ceiling = d.averaged_evidence_db, d.averaged_ceiling_db
+    assert avg["ball"] >= AVERAGED_THRESHOLD_DB
+    assert avg["ball"] >= ceiling["ball"] + AVERAGED_NOISE_MARGIN_DB
+    assert (d.fault, d.resolution, d.candidates) == ("ball", "averaged", ("ball",))
+    others = max(avg["outer"], avg["inner"])
+    margin = min(avg["ball"] - AVERAGED_THRESHOLD_DB, avg["ball"] - ceiling["ball"],
+                 avg["ball"] - others)  # fmt: skip
+    assert d.confidence == pytest.approx(confidence_from_margin(margin))
+    assert d.confidence < 0.5  # weak evidence: a ball call, but an unsure one
+    assert d.line("2BSF").hz == pytest.approx(2 * FREQS["bsf"], rel=0.01)
+    assert d.as_dict()["resolution"] == "averaged"
+
+
+def _averaged(reading, n_segments=8):
+    return reading._replace(n_segments=n_segments)
+
+
+@pytest.mark.parametrize(
+    "full, averaged, fault, margin",
+    [
+        # Nothing in the full SES, the ball's lines clear in the averaged one: a ball call,
+        # its margin the smallest of its three.
+        ((9.0, 6.0, 5.0), (2.0, 3.0, 9.0), "ball", 4.0),
+        ((9.0, 6.0, 5.0), (2.0, 3.0, 7.0), "ball", 2.0),
+        # The averaged ball under its threshold, or within COMPETING_DB of another family, or
+        # under its ceiling's margin: no ball call.
+        ((9.0, 6.0, 5.0), (2.0, 3.0, AVERAGED_THRESHOLD_DB - 0.1), "none", 5.0),
+        ((9.0, 6.0, 5.0), (2.0, 7.0, 9.0), "none", 5.0),
+        # A race fault named in the full SES stays named.
+        ((25.0, 6.0, 5.0), (2.0, 3.0, 9.0), "outer", 11.0),
+    ],
+)
+def test_ball_calls_from_the_averaged_spectrum(full, averaged, fault, margin):
+    from bearing_jax.diagnose import _decide
+
+    names = ("outer", "inner", "ball")
+    ceiling = dict(zip(names, (8.0, 8.0, 8.0), strict=True))
+    avg_ceiling = dict(zip(names, (4.0, 4.0, 4.0), strict=True))
+    r = _reading(dict(zip(names, full, strict=True)), ceiling)
+    a = _averaged(_reading(dict(zip(names, averaged, strict=True)), avg_ceiling))
+    out = _decide([r, a], DEFAULT_THRESHOLD_DB, RPM, 0.0)
+    assert out["fault"] == fault
+    assert out["resolution"] == ("averaged" if fault == "ball" else "full")
+    assert out["confidence"] == pytest.approx(confidence_from_margin(margin, fault))
+    assert out["averaged_evidence_db"] == dict(zip(names, averaged, strict=True))
+
+
 def test_white_noise_is_none():
     x = np.random.default_rng(3).standard_normal(int(4 * FS))
     d = diagnose(x, FS, RPM)
@@ -140,6 +216,7 @@ def test_white_noise_is_none():
     assert d.candidates == ()
     ceilings = d.noise_ceiling_db
     assert all(d.evidence_db[f] < ceilings[f] + NOISE_MARGIN_DB for f in ceilings)
+    assert max(d.averaged_evidence_db.values()) < AVERAGED_THRESHOLD_DB
 
 
 def test_impacts_without_fault_lines_are_an_unsure_none():
@@ -352,8 +429,14 @@ def test_every_cwru_record_is_classified_right(cwru):
         assert abs(d.rpm / rec.rpm - 1.0) <= 0.0101
         assert d.fs == rec.fs
         assert 0.0 <= d.band_hz[0] < d.band_hz[1] <= rec.fs / 2
-    # The others (the ball faults 222, 223, 226): never a wrong fault named above confidence
-    # 0.5 ("uncertain" names none).
+    # The ball faults 222, 223 and 226: their 2 BSF lines, smeared, stand out of the averaged
+    # SES only, and only just (1.4-2.8 dB over its noise ceiling): ball calls, unsure ones.
+    for r in BALL_RECORDS:
+        if r in cwru:
+            d = cwru[r][1]
+            assert (d.fault, d.resolution) == ("ball", "averaged"), (r, d.fault)
+            assert 0.1 < d.confidence <= 0.5, (r, d.confidence)
+    # Any other: never a wrong fault named above confidence 0.5 ("uncertain" names none).
     for r, (rec, d) in cwru.items():
         if r not in EXPECTED:
             named = d.fault not in (rec.info["fault"], UNCERTAIN)

@@ -85,6 +85,28 @@ def test_squared_envelope_spectrum_of_am_signal(window):
         assert np.max(np.delete(np.asarray(e), int(fm / DF))) < 1e-10
 
 
+def test_averaged_squared_envelope_spectrum():
+    # One segment: the Hann-windowed SES itself.
+    x = am_signal(0.4, 10.0) + 0.3 * np.random.default_rng(0).standard_normal(N)
+    f1, s1 = sg.squared_envelope_spectrum(x, FS, band=(100.0, 300.0), window="hann")
+    f2, s2 = sg.averaged_squared_envelope_spectrum(x, FS, (100.0, 300.0), n_segments=1)
+    np.testing.assert_allclose(s2, s1, rtol=1e-10, atol=1e-14)
+    # Four segments of 500 samples: bins 4 times as wide, a stable AM line still reads 2 m.
+    m, fm = 0.4, 10.0
+    f, s = sg.averaged_squared_envelope_spectrum(am_signal(m, fm), FS, n_segments=4)
+    assert f.shape == s.shape == (N // 8 + 1,)
+    np.testing.assert_allclose(f[1] - f[0], 4 * DF)
+    np.testing.assert_allclose(s[int(fm / (4 * DF))], 2 * m, rtol=1e-9)
+    # White noise: the averaged spectrum scatters much less from bin to bin than the full one.
+    w = np.random.default_rng(1).standard_normal(N)
+    _, full = sg.squared_envelope_spectrum(w, FS, window="hann")
+    _, avg = sg.averaged_squared_envelope_spectrum(w, FS, n_segments=8)
+    spread = lambda a: np.std(np.diff(np.log(np.asarray(a)[5:-5])))  # noqa: E731
+    assert spread(avg) < 0.5 * spread(full)
+    with pytest.raises(ValueError, match="n_segments"):
+        sg.averaged_squared_envelope_spectrum(w, FS, n_segments=0)
+
+
 def test_band_removes_interference_before_squaring():
     # A strong low-frequency tone beats with the carrier in the squared envelope of the raw
     # signal; the band-pass in front removes it and leaves the modulation line at 2 m.

@@ -5,8 +5,9 @@ band, squared envelope spectrum of the raw and the cepstrally pre-whitened signa
 strength of each fault family's lines over a search of the shaft speed
 (`bearing_jax.diagnose.diagnose`). Prints a table, or with `--json` exactly one JSON object
 `{fault, candidates, confidence, rpm, fs, band_hz, view, evidence_db, threshold_db,
-noise_ceiling_db, family_band, kurtosis, ..., lines: [{name, hz, prominence_db}], recording: {file,
-record, variable, channel, fs, fs_source, rpm, rpm_source, units, samples}, warnings: [...]}`
+noise_ceiling_db, family_band, kurtosis, resolution, averaged_evidence_db, ..., lines: [{name,
+hz, prominence_db}], recording: {file, record, variable, channel, fs, fs_source, rpm,
+rpm_source, units, samples}, warnings: [...]}`
 on stdout. Messages go to stderr: which variable gave the signal, fs and rpm of a file of any
 layout, and a warning where --fs or --rpm departs from the file's or the CWRU catalog's (also
 in `warnings`). A bad file or value exits 2 with `bearing-jax: error: ...`.
@@ -119,6 +120,16 @@ def _print_table(file: str, recording, diagnosis) -> None:
     print(f"  evidence    {evidence} dB (threshold {diagnosis.threshold_db:g} dB)")
     ceiling = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.noise_ceiling_db.items())
     print(f"  ceiling     {ceiling} dB (the recording's own noise, at decoy speeds)")
+    if diagnosis.averaged_evidence_db and all(
+        v == v for v in diagnosis.averaged_evidence_db.values()
+    ):
+        averaged = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.averaged_evidence_db.items())
+        print(
+            f"  averaged    {averaged} dB (SES averaged over segments; ball threshold "
+            f"{diagnosis.averaged_threshold_db:g} dB)"
+        )
+        ceiling = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.averaged_ceiling_db.items())
+        print(f"  avg ceiling {ceiling} dB")
     print(f"  kurtosis    {diagnosis.kurtosis:.2f} (most impulsive band; 0 for Gaussian noise)")
     print(f"  {'line':<12} {'Hz':>9} {'prominence (dB)':>16}")
     for line in diagnosis.lines:
