@@ -73,6 +73,17 @@ that nothing impulsive is there to be located. Its confidence is therefore divid
 ball faults: K = 6-11, ball evidence 6-9 dB, inside the 0-9 dB of noise) is a "none" of low
 confidence, not a confident one.
 
+**Ball faults, averaged.** A ball's spin axis wanders, so its defect meets the races' tracks
+only part of the time and its 2BSF lines are smeared over several bins of a long record's SES,
+where the noise's bin-to-bin scatter hides them (Smith & Randall 2015; Randall & Antoni 2011).
+Every main band is therefore read again in the SES averaged over `averaged_segments` segments
+(`signal.averaged_squared_envelope_spectrum`: bins 8 times as wide, a steadier noise floor,
+stable lines 9 dB less prominent). Where the full SES names no race fault, the call is a ball
+fault (`Diagnosis.resolution` "averaged") if the ball's averaged evidence reaches
+`AVERAGED_THRESHOLD_DB`, stands `AVERAGED_NOISE_MARGIN_DB` over its averaged noise ceiling and
+`COMPETING_DB` over the other families' averaged evidence; its margin is the smallest of
+those distances (the larger of this and the full SES's margin where that names the ball).
+
 **Uncertain.** The call is "uncertain" (`Diagnosis.candidates` the families in contention)
 where two families reach the threshold closer than `COMPETING_DB`, or where none reaches it
 but one stands `NOISE_MARGIN_DB` over its noise ceiling: the same statistic read with every
@@ -191,7 +202,7 @@ their ceilings, all but one within 0.9 dB over (docs/diagnosis.md)."""
 QUIET_KURTOSIS = 1.0
 """Band kurtosis K at which a "none" keeps half its confidence, `/ (1 + K / QUIET_KURTOSIS)`.
 Gaussian noise gives 0, the healthy CWRU record 97 0.34 (its most impulsive band, either view),
-its ball-fault records 222, 223 and 226, whose 2 BSF lines are too smeared to score, 6-11; an
+its ball-fault records 222, 223 and 226, whose 2 BSF lines the full SES cannot score, 6-11; an
 envelope of constant height over a fraction q of the time gives 1 / q - 2."""
 
 
@@ -215,8 +226,9 @@ family's of the healthy CWRU record 97 at or below 3.6 dB."""
 
 AVERAGED_NOISE_MARGIN_DB = 1.0
 """The ball's averaged evidence must stand this far (dB) over its averaged noise ceiling (the
-same statistic at the decoy speeds) for a ball call from the averaged SES; Gaussian noise
-stays within 0.5 dB of it."""
+same statistic at the decoy speeds) for a ball call from the averaged SES: the ball's averaged
+evidence of the 42 Gaussian-noise records of `AVERAGED_THRESHOLD_DB` stays at or below it
+(0 to 1 dB below), and by chance exceeds it at all about once in 23 (22 decoy windows)."""
 
 
 def _rounded_or_none(values: dict[str, float]) -> dict[str, float | None]:

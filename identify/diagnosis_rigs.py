@@ -22,6 +22,10 @@ healthy case again with its noise 10 dB below that vibration's own power (`OWN_S
 whose sensor resolves a healthy bearing's BPFO lines, which must not read as an outer-race
 fault. Its rows say "own" in the column "noise of".
 
+A ball fault read off the averaged squared envelope spectrum (`Diagnosis.resolution`
+"averaged": the SES averaged over segments, where smeared 2 BSF lines stand out) says so in the
+column "called"; the CWRU table gives each family's evidence and noise ceiling in both spectra.
+
 With the data folder of CWRU records present (`--data`, default ../shared/data/cwru), every
 record there is diagnosed too (its catalog's bearing), as a second table of calls and
 calibration.
@@ -271,7 +275,13 @@ def _right(r: dict) -> str:
 def _called(r: dict) -> str:
     if r["called"] == UNCERTAIN:
         return f"uncertain ({', '.join(r['candidates'])})"
+    if r.get("resolution") == "averaged":
+        return f"{r['called']} (averaged SES)"
     return r["called"]
+
+
+def _db_list(values: dict) -> str:
+    return ", ".join("-" if v is None or v != v else f"{v:.1f}" for v in values.values())
 
 
 def _cwru_markdown(results: list[dict]) -> list[str]:
@@ -282,16 +292,18 @@ def _cwru_markdown(results: list[dict]) -> list[str]:
             r["fault"] + (f' {r["diameter_in"]:.3f}"' if r["diameter_in"] else ""),
             _called(r),
             f"{r['confidence']:.2f}",
-            ", ".join(f"{v:.1f}" for v in r["evidence_db"].values()),
-            ", ".join(f"{v:.1f}" for v in r["noise_ceiling_db"].values()),
+            _db_list(r["evidence_db"]),
+            _db_list(r["noise_ceiling_db"]),
+            _db_list(r.get("averaged_evidence_db", {})),
+            _db_list(r.get("averaged_ceiling_db", {})),
             f"{r['kurtosis']:.2f}",
             _right(r),
         ]
         for r in results
     ]
     columns = ["record", "fs kHz", "fault", "called", "confidence",
-               "evidence outer, inner, ball dB", "noise ceiling dB", "kurtosis",
-               "right"]  # fmt: skip
+               "evidence outer, inner, ball dB", "noise ceiling dB", "averaged evidence dB",
+               "averaged ceiling dB", "kurtosis", "right"]  # fmt: skip
     lines = ["", "### CWRU records", ""] + _study.table(columns, rows)
     return lines + _summary(results, FAULTS)
 

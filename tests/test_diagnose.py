@@ -147,7 +147,7 @@ def wandering(x, dwell_s, seed):
     return x * gate
 
 
-def test_ball_impacts_that_come_and_go_are_read_off_the_averaged_spectrum():
+def test_ball_impacts_that_come_and_go_are_read_off_the_averaged_spectrum(tmp_path, capsys):
     # 2 BSF impacts modulated at FTF that come and go (0.2 s spells) with 5 % jitter, in
     # noise 5 times their rms: the smeared lines stay under the threshold of the full
     # spectrum, where the call would be "uncertain", and stand out of the averaged one.
@@ -168,7 +168,12 @@ def test_ball_impacts_that_come_and_go_are_read_off_the_averaged_spectrum():
     assert d.confidence == pytest.approx(confidence_from_margin(margin))
     assert d.confidence < 0.5  # weak evidence: a ball call, but an unsure one
     assert d.line("2BSF").hz == pytest.approx(2 * FREQS["bsf"], rel=0.01)
-    assert d.as_dict()["resolution"] == "averaged"
+    np.savez(tmp_path / "wander.npz", signal=x, fs=FS, rpm=RPM)
+    assert cli(["diagnose", str(tmp_path / "wander.npz"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["fault"], out["resolution"]) == ("ball", "averaged")
+    assert out["averaged_evidence_db"]["ball"] == pytest.approx(avg["ball"], abs=0.01)
+    assert out["averaged_threshold_db"] == AVERAGED_THRESHOLD_DB
 
 
 def _averaged(reading, n_segments=8):

@@ -115,7 +115,8 @@ def _print_table(file: str, recording, diagnosis) -> None:
             read.append(f"{quantity} given" if source == "given" else f"{quantity} from {source}")
     print(f"  read        {'; '.join(read)}")
     lo, hi = diagnosis.band_hz
-    print(f"  band        {lo:.0f}-{hi:.0f} Hz of the {diagnosis.view}")
+    averaged = ", averaged SES" if diagnosis.resolution == "averaged" else ""
+    print(f"  band        {lo:.0f}-{hi:.0f} Hz of the {diagnosis.view}{averaged}")
     evidence = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.evidence_db.items())
     print(f"  evidence    {evidence} dB (threshold {diagnosis.threshold_db:g} dB)")
     ceiling = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.noise_ceiling_db.items())
