@@ -438,3 +438,41 @@ def _height(lines: sig.Lines) -> tuple[Array, Array]:
     positive = power > 0
     height = jnp.where(positive, jnp.sqrt(jnp.where(positive, power, 1.0)), 0.0)
     return height, floor
+
+
+def coherent_fraction(x: ArrayLike, fs: float, f0_hz: float, segment: int, n: int) -> Array:
+    """The share of each harmonic's power that stands in its line: for k = 1..n (static), the
+    power of the Hann-windowed spectrum's three bins nearest k f0_hz over its power in
+    [(k - 1/2) f0_hz, (k + 1/2) f0_hz), both averaged over 50 %-overlapping windows of
+    `segment` samples (`segment_starts`).
+
+    A periodic signal holds all its power in its lines: 1 at every harmonic (a Hann window
+    puts an on-bin line into three bins). Power that is not phase-locked to the fault
+    frequency lowers it: a background (shaft, motor, structure) and sensor noise by their share
+    of the harmonic's interval, and timing jitter of the impacts, of rms sigma_t each, to
+    exp(-(2 pi k f0 sigma_t)^2) (the coherent part of a jittered impulse train; the rest is
+    spread over the spectrum). A linear path scales a line and its interval alike, so the
+    fraction is free of the path and the gain: the same number in the recording and in the
+    model that reproduces it. Not differentiated, not fitted: a read-out of how far the
+    recording is from the model's periodic impacts (docs/identification.md, "Loss").
+    """
+    df = fs / segment
+    k = np.arange(1, n + 1)
+    if (n + 0.5) * f0_hz >= fs / 2.0 or f0_hz < 4.0 * df:
+        raise ValueError(
+            f"{n} harmonics of {f0_hz:g} Hz need a window of more than 4 bins per harmonic and"
+            f" the last one below {fs / 2.0:g} Hz"
+        )
+    x = jnp.asarray(x)
+    x = x - jnp.mean(x)
+    starts = segment_starts(x.shape[-1], segment)
+    windows = x[jnp.asarray(starts)[:, None] + jnp.arange(segment)[None, :]]
+    w = jnp.asarray(np.hanning(segment), x.dtype)
+    power = jnp.mean(jnp.abs(jnp.fft.rfft(windows * w, axis=-1)) ** 2, axis=0)
+    centre = np.rint(k * f0_hz / df).astype(int)
+    lo = np.rint((k - 0.5) * f0_hz / df).astype(int)
+    hi = np.rint((k + 0.5) * f0_hz / df).astype(int)
+    cumulative = jnp.concatenate([jnp.zeros(1, power.dtype), jnp.cumsum(power)])
+    line = cumulative[centre + 2] - cumulative[centre - 1]
+    interval = cumulative[hi] - cumulative[lo]
+    return line / jnp.maximum(interval, jnp.finfo(power.dtype).tiny)

@@ -38,22 +38,43 @@ from .features import Features
 
 FLOOR = 1e-3
 MODEL_TOLERANCE = 0.02
+ENVELOPE_GAINS = ("shared", "own")
 
 
 class LossWeights(eqx.Module):
-    """Weights of the three feature groups in the loss."""
+    """Weights of the three feature groups in the loss, and whether the envelope lines take a
+    gain of their own.
+
+    With `envelope_gain="own"` the envelope lines are fitted with their own closed-form gain
+    (no noise term: they are heights above the local floor), so only their pattern over the
+    harmonics and sidebands enters the loss, not their level against the spectrum's. The
+    spectrum's features (bands, raw lines) keep one shared gain. A squared envelope's lines
+    are powers like the spectrum's, so a linear path scales them alike; their level against
+    the spectrum's is what a model missing the recording's spectral shape cannot reproduce
+    (measured on CWRU records: docs/identification.md, "Loss").
+    """
 
     bands: float = eqx.field(static=True, default=1.0)
     raw_lines: float = eqx.field(static=True, default=1.0)
     envelope_lines: float = eqx.field(static=True, default=1.0)
+    envelope_gain: str = eqx.field(static=True, default="shared")
+
+    def __check_init__(self):
+        if self.envelope_gain not in ENVELOPE_GAINS:
+            raise ValueError(
+                f"envelope_gain must be one of {', '.join(ENVELOPE_GAINS)}, got"
+                f" {self.envelope_gain!r}"
+            )
 
 
 class Residuals(eqx.Module):
-    """Weighted relative residuals and the closed-form gain and noise level."""
+    """Weighted relative residuals and the closed-form gain and noise level; `envelope_gain`
+    is the envelope lines' gain (`gain` unless `LossWeights.envelope_gain` is "own")."""
 
     residuals: Array
     gain: Array
     noise: Array
+    envelope_gain: Array
 
     @property
     def loss(self) -> Array:
@@ -82,23 +103,41 @@ def residuals(
         # did not converge.
         error = jnp.sqrt(sigma**2 + (MODEL_TOLERANCE * r) ** 2 + floor**2)
         scale.append(jnp.sqrt(w / r.shape[0]) / error)
+    own = weights.envelope_gain == "own"
+    n_shared = sum(g.shape[0] for g in rec[:2]) if own else None
     rec, sim = jnp.concatenate(rec), jnp.concatenate(sim)
     noise_sig, scale = jnp.concatenate(noise_sig), jnp.concatenate(scale)
+    if not own:
+        gain, noise = _gain_and_noise(scale * sim, scale * noise_sig, scale * rec)
+        res = scale * (rec - gain * sim - noise * noise_sig)
+        return Residuals(residuals=res, gain=gain, noise=noise, envelope_gain=gain)
+    head = slice(0, n_shared)
+    gain, noise = _gain_and_noise(*(scale[head] * v[head] for v in (sim, noise_sig, rec)))
+    tail = slice(n_shared, None)
+    env_gain = _gain(scale[tail] * sim[tail], scale[tail] * rec[tail])
+    model = jnp.concatenate([gain * sim[head] + noise * noise_sig[head], env_gain * sim[tail]])
+    return Residuals(
+        residuals=scale * (rec - model), gain=gain, noise=noise, envelope_gain=env_gain
+    )
 
-    # Weighted least squares for (a, b): minimise |scale * (rec - a sim - b noise)|^2.
-    ws, wn, wr = scale * sim, scale * noise_sig, scale * rec
+
+def _gain(ws: Array, wr: Array) -> Array:
+    """The least-squares a of |wr - a ws|^2."""
+    m = ws @ ws
+    return (ws @ wr) / jnp.where(m > 0, m, 1.0)
+
+
+def _gain_and_noise(ws: Array, wn: Array, wr: Array) -> tuple[Array, Array]:
+    """Weighted least squares for (a, b): minimise |wr - a ws - b wn|^2, re-solved with b = 0
+    where b would come out negative."""
     m = jnp.array([[ws @ ws, ws @ wn], [ws @ wn, wn @ wn]])
     rhs = jnp.array([ws @ wr, wn @ wr])
     det = m[0, 0] * m[1, 1] - m[0, 1] ** 2
     safe = jnp.where(jnp.abs(det) > 1e-30 * m[0, 0] * m[1, 1], det, 1.0)
     a2 = (m[1, 1] * rhs[0] - m[0, 1] * rhs[1]) / safe
     b2 = (m[0, 0] * rhs[1] - m[0, 1] * rhs[0]) / safe
-    a1 = rhs[0] / jnp.where(m[0, 0] > 0, m[0, 0], 1.0)
     two = (b2 >= 0) & (jnp.abs(det) > 1e-30 * m[0, 0] * m[1, 1])
-    gain = jnp.where(two, a2, a1)
-    noise = jnp.where(two, b2, 0.0)
-    res = wr - gain * ws - noise * wn
-    return Residuals(residuals=res, gain=gain, noise=noise)
+    return jnp.where(two, a2, _gain(ws, wr)), jnp.where(two, b2, 0.0)
 
 
 def expected_features(

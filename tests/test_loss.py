@@ -1,0 +1,92 @@
+"""The loss's closed-form gains (`bearing_jax.identify.loss`) and the coherent fraction of a
+recording's harmonics (`bearing_jax.identify.features.coherent_fraction`)."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from bearing_jax.identify import LossWeights, residuals
+from bearing_jax.identify.features import Features, coherent_fraction
+
+FS = 12_000.0
+
+
+def _features(bands, raw, env) -> Features:
+    bands, raw, env = (jnp.asarray(v, dtype=jnp.float64) for v in (bands, raw, env))
+    return Features(
+        bands=bands,
+        raw_lines=raw,
+        envelope_lines=env,
+        bands_sigma=0.05 * bands,
+        raw_lines_sigma=0.05 * raw,
+        envelope_lines_sigma=0.05 * env,
+        envelope_kurtosis=jnp.asarray(3.0),
+        impact_interval_s=jnp.asarray(jnp.nan),
+    )
+
+
+def _model_and_recording(envelope_scale: float):
+    rng = np.random.default_rng(3)
+    bands, raw, env = rng.uniform(1, 10, 16), rng.uniform(1, 10, 24), rng.uniform(1, 10, 9)
+    model = _features(bands, raw, env)
+    # The recording: the model through a gain of 7, its envelope lines `envelope_scale` higher.
+    recording = _features(7.0 * bands, 7.0 * raw, 7.0 * envelope_scale * env)
+    return model, recording
+
+
+def test_own_envelope_gain_takes_up_the_envelope_lines_level():
+    model, recording = _model_and_recording(100.0)
+    own = residuals(recording, model, LossWeights(envelope_gain="own"))
+    shared = residuals(recording, model, LossWeights())
+    assert float(own.loss) < 1e-16
+    assert float(own.gain) == pytest.approx(7.0, rel=1e-9)
+    assert float(own.envelope_gain) == pytest.approx(700.0, rel=1e-9)
+    assert float(shared.loss) > 100.0
+    assert float(shared.envelope_gain) == float(shared.gain)
+
+
+def test_own_envelope_gain_keeps_the_spectrum_fit_of_a_matching_recording():
+    # Where the envelope lines already sit at the spectrum's gain, both settings fit alike.
+    model, recording = _model_and_recording(1.0)
+    own = residuals(recording, model, LossWeights(envelope_gain="own"))
+    shared = residuals(recording, model, LossWeights())
+    np.testing.assert_allclose(own.residuals, shared.residuals, atol=1e-9)
+    assert float(own.envelope_gain) == pytest.approx(float(shared.gain), rel=1e-9)
+
+
+def test_envelope_gain_setting_is_checked():
+    with pytest.raises(ValueError, match="envelope_gain"):
+        LossWeights(envelope_gain="separate")
+
+
+def _impulse_train(f0: float, seconds: float, jitter_s: float, seed: int) -> np.ndarray:
+    """Decaying 3 kHz rings at times k / f0 plus Gaussian jitter, evaluated at the exact
+    (off-sample) times, so sampling adds no jitter of its own."""
+    rng = np.random.default_rng(seed)
+    n = int(FS * seconds)
+    x = np.zeros(n)
+    ring = 200
+    for t0 in np.arange(0.0, seconds, 1.0 / f0) + rng.normal(0.0, jitter_s, int(seconds * f0) + 1):
+        i = int(np.ceil(t0 * FS))
+        if 0 <= i < n - ring:
+            tau = (i + np.arange(ring)) / FS - t0
+            x[i : i + ring] += np.exp(-2 * np.pi * 150.0 * tau) * np.sin(2 * np.pi * 3000.0 * tau)
+    return x
+
+
+def test_coherent_fraction_of_a_periodic_and_of_a_jittered_impulse_train():
+    f0, n = 107.3, 40
+    k = np.arange(1, n + 1)
+    periodic = np.asarray(coherent_fraction(_impulse_train(f0, 2.0, 0.0, 0), FS, f0, 6000, n))
+    assert np.all(periodic > 0.93)
+    jitter = 40e-6
+    jittered = np.asarray(coherent_fraction(_impulse_train(f0, 2.0, jitter, 1), FS, f0, 6000, n))
+    expected = np.exp(-((2 * np.pi * k * f0 * jitter) ** 2))
+    # The jittered part spreads over the spectrum; its share of three bins of ~56 adds a little.
+    np.testing.assert_allclose(jittered[9::10], expected[9::10], atol=0.07)
+    assert jittered[-1] < 0.5 * periodic[-1]
+
+
+def test_coherent_fraction_needs_resolved_harmonics():
+    with pytest.raises(ValueError, match="harmonics"):
+        coherent_fraction(np.zeros(1200), FS, 107.3, 1200, 60)
