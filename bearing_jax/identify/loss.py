@@ -13,6 +13,10 @@ and a floor of 0.1 % of its group's mean, so a feature buried in sensor noise st
 the fit. Each group (bands, raw lines, envelope lines) carries a weight shared equally by
 its entries.
 
+The envelope lines may take a gain of their own (`LossWeights(envelope_gain="own")`), so that
+only their pattern enters the loss; measured on CWRU records it lowers the loss but frees a small
+defect's width (docs/identification.md), so one shared gain is the default.
+
 The noise errors (a band's, which grows with the band; a line's, which grows with the line's
 height) are taken at a `reference`: by default the recorded values themselves, but then a
 feature that noise pushed down is weighted up, and one pushed up is weighted down, which
