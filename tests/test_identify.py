@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import bearing_jax as bj
+from bearing_jax.antialias import DEFAULT_OVERSAMPLE
 from bearing_jax.cli import main
 from bearing_jax.identify import (
     FIT_MODELS,
@@ -38,6 +39,7 @@ from bearing_jax.identify.features import (
 )
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
 from bearing_jax.identify.uncertainty import BootstrapStd, LaplaceStd, ProfileStd, laplace_std
+from bearing_jax.simulate import solver_step
 
 FS, RPM = 12_000.0, 1750.0
 G = bj.bearing("6205")
@@ -231,6 +233,21 @@ def test_errors_at_the_prediction_remove_the_self_weighting_bias(model_features)
     at_recorded, at_prediction = np.mean(np.asarray(draws), axis=0) / gain
     assert at_recorded < 0.9  # measured 0.84
     assert abs(at_prediction - 1.0) < 0.02  # measured 0.997 +- 0.004
+
+
+def test_fit_step_reads_the_features_of_the_papers_step(model_features):
+    # The fit's solver step takes 2 RK4 steps per internal sample at 12 kHz and 1750 rpm
+    # (the paper's 0.01 deg takes 22), and its features are the paper step's to far below the
+    # loss's 2 % model tolerance.
+    n_sub = IdentifyOptions().substeps(RPM, FS)
+    assert n_sub == 2 and IdentifyOptions(step_deg=0.01).substeps(RPM, FS) == 22
+    step = 6.0 * RPM / (DEFAULT_OVERSAMPLE * FS * n_sub)
+    assert solver_step(RPM, FS, step, DEFAULT_OVERSAMPLE)[0] == n_sub
+    defect = bj.OuterRaceDefect(TRUE_WIDTH, TRUE_DEPTH)
+    sim = bj.simulate(defect, rpm=RPM, duration=0.2, fs=FS, settle=0.05, step_deg=step)
+    coarse = features(sim.signal, FS, RPM, G, SPEC)
+    for fit, paper in zip(coarse.fitted(), model_features.fitted(), strict=True):
+        np.testing.assert_allclose(np.asarray(fit), np.asarray(paper), rtol=1e-3)
 
 
 def test_wrong_width_costs_more(recording, model_features):

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import equinox as eqx
 
+from ..antialias import DEFAULT_OVERSAMPLE
 from ..defects import OuterRaceDefect, defect_type
 from ..geometry import BearingGeometry, bearing
+from ..simulate import solver_step
 from .features import sideband_resolving_turns
 from .methods import AbstractFitMethod, LevenbergMarquardt, fit_method
 from .transfer_path import TransferPathFit
@@ -14,6 +18,16 @@ from .uncertainty import BootstrapStd, LaplaceStd, ProfileStd
 # Default feature windows (s); the inner race's is rounded to whole shaft turns.
 OUTER_WINDOW_S = 0.2
 INNER_WINDOW_S = 0.5
+# The fit's solver step: the finer of FIT_STEP_DEG of shaft rotation and FIT_STEP_S, shrunk to
+# a whole number of RK4 steps per internal sample (`simulate.solver_step`): 2 at 12 kHz from
+# 0 to 1750 rpm, 1 at 48 kHz. Measured against the paper's 0.01 deg (benchmarks/fit_speed.py,
+# both races, 0.15 mm flat defects and 2-3 mm ball-profile spalls, 1200 and 1750 rpm, 12 and
+# 48 kHz, the 6205 and 6203), the fitted features stay within 1e-4 (relative, rms per group),
+# a loss change of at most (1e-4 / loss.MODEL_TOLERANCE)^2 = 2.5e-5, and their Jacobian
+# columns within 1e-3; one RK4 step per 12 kHz internal sample (0.15-0.22 deg, 21 us) is off
+# by up to 1.5e-3 in the features and 4e-2 in the Jacobian.
+FIT_STEP_DEG = 0.12
+FIT_STEP_S = 11e-6
 
 
 class IdentifyOptions(eqx.Module):
@@ -34,7 +48,12 @@ class IdentifyOptions(eqx.Module):
             spans whole turns (the Hann window's squared weights then have no component at
             the turn's harmonics).
         settle: seconds simulated and dropped before each evaluation.
-        step_deg: solver step (degrees of shaft rotation).
+        step_deg: solver step (degrees of shaft rotation) of the fit's evaluations; None:
+            the finer of `FIT_STEP_DEG` and `FIT_STEP_S` (`fit_substeps`), coarser than
+            `simulate`'s 0.01 deg (the paper's) where the features do not tell the two apart
+            (docs/identification.md). Any step may be asked for.
+        start_step_deg: the solver step (deg) of the starts' losses, which only rank them;
+            None: `step_deg`.
         profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
             the drop a ball can reach into a pit narrower than itself, `defects.ball_drop`).
         coherent_raw_lines: read the raw-spectrum lines that one window does not measure
@@ -69,7 +88,8 @@ class IdentifyOptions(eqx.Module):
     max_iterations: int = 25
     sim_duration: float | None = None
     settle: float = 0.05
-    step_deg: float = 0.01
+    step_deg: float | None = None
+    start_step_deg: float | None = None
     profile: str = "flat"
     coherent_raw_lines: bool = True
     interval_prior: bool = False
@@ -79,6 +99,13 @@ class IdentifyOptions(eqx.Module):
     std: LaplaceStd | BootstrapStd | ProfileStd = LaplaceStd()
     rtol: float = 1e-4
     step_tol: float = 1e-3
+
+    def substeps(self, rpm: float, fs: float) -> int:
+        """RK4 steps per internal sample of the fit's evaluations at speed `rpm` (rev/min, the
+        fastest searched) and sample rate `fs` (Hz)."""
+        if self.step_deg is not None:
+            return solver_step(rpm, fs, self.step_deg, DEFAULT_OVERSAMPLE)[0]
+        return fit_substeps(rpm, fs)
 
     def window_seconds(
         self, fault: str, rpm: float, geometry: BearingGeometry | str = "6205"
@@ -93,3 +120,11 @@ class IdentifyOptions(eqx.Module):
         turn = 60.0 / rpm
         turns = max(round(INNER_WINDOW_S / turn), 1, sideband_resolving_turns(bearing(geometry)))
         return turns * turn
+
+
+def fit_substeps(rpm: float, fs: float) -> int:
+    """RK4 steps per internal sample of the fit's default step at `rpm` (rev/min) and `fs`
+    (Hz): the fewest for a step at most `FIT_STEP_DEG` and at most `FIT_STEP_S`."""
+    by_angle = solver_step(rpm, fs, FIT_STEP_DEG, DEFAULT_OVERSAMPLE)[0]
+    by_time = math.ceil(1.0 / (DEFAULT_OVERSAMPLE * fs * FIT_STEP_S) - 1e-9)
+    return max(by_angle, by_time, 1)

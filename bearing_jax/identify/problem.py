@@ -34,7 +34,7 @@ from ..simulate import simulate, solver_step
 from .features import FITTED_FAULTS, Features, FeatureSpec, features, recording_features
 from .interval import entry_exit_interval
 from .loss import LossWeights, Residuals, expected_features, residuals
-from .options import IdentifyOptions
+from .options import FIT_STEP_DEG, IdentifyOptions
 from .parameters import Bounds, to_physical, to_unconstrained
 from .transfer_path import (
     PathBox,
@@ -255,10 +255,12 @@ def _housing_signal(u: Array, problem: Problem) -> Array:
     return problem.housing_signal(u)
 
 
-def canonical_step_rpm(rpm: float, fs: float, step_deg: float) -> float:
-    """A speed (rpm) giving the same solver sub-step count as `rpm`, rounded to a grid, so
-    that nearby speeds share one compiled simulation (the count is what sets shapes)."""
-    n_sub, _ = solver_step(rpm, fs, step_deg, DEFAULT_OVERSAMPLE)
+def canonical_step_rpm(rpm: float, fs: float, step_deg: float, n_sub: int | None = None) -> float:
+    """A speed (rpm) giving the same solver sub-step count as `rpm` (or `n_sub` where given)
+    at `step_deg`, rounded to a grid, so that nearby speeds share one compiled simulation
+    (the count is what sets shapes, and the step: one internal sample over it)."""
+    if n_sub is None:
+        n_sub, _ = solver_step(rpm, fs, step_deg, DEFAULT_OVERSAMPLE)
     internal = 1.0 / (DEFAULT_OVERSAMPLE * fs)
     # ceil(internal * rpm * 6 / step_deg) = n_sub for any rpm in ((n_sub - 1), n_sub] * c.
     return (n_sub - 0.5) * step_deg / (6.0 * internal)
@@ -309,19 +311,24 @@ class Evaluator(eqx.Module):
         if spec is None:
             spec = FeatureSpec.for_recording(fault, fs, rpm, geometry, window_s=n_window / fs)
         path = _path_settings(x, fs, options.transfer_path, spec, options.settle)
+        # The solver runs `options.substeps` steps per internal sample, set through the pair
+        # (step_deg, step_rpm) that `simulate` takes: one pair per count, so recordings at
+        # nearby speeds share the compiled code.
+        fastest = rpm * (1.0 + bounds.rpm_tolerance)
+        step_deg = float(FIT_STEP_DEG if options.step_deg is None else options.step_deg)
         path_u0 = path.pop("path_u0")
         problem = Problem(
             fault=fault,
             fs=fs,
             n_samples=n_window,
-            step_rpm=canonical_step_rpm(rpm * (1.0 + bounds.rpm_tolerance), fs, options.step_deg),
+            step_rpm=canonical_step_rpm(fastest, fs, step_deg, options.substeps(fastest, fs)),
             geometry=geometry,
             params=params,
             bounds=bounds,
             weights=weights,
             spec=spec,
             profile=options.profile,
-            step_deg=float(options.step_deg),
+            step_deg=step_deg,
             settle=float(options.settle),
             rpm=jnp.asarray(rpm),
             **_interval_prior(x, fs, rpm, geometry, options),
@@ -394,6 +401,17 @@ class Evaluator(eqx.Module):
         which only fits the gain that the prediction needs (see `loss.expected_features`)."""
         simulation, ev, _ = self.evaluate(u, self.recorded)
         return self.reweighted(u, simulation, ev)
+
+    def at_step(self, step_deg: float) -> Evaluator:
+        """This evaluator with the solver at `step_deg` (deg of shaft rotation)."""
+        q = self.problem
+        rpm = float(q.rpm) * (1.0 + q.bounds.rpm_tolerance)
+        problem = eqx.tree_at(
+            lambda p: (p.step_deg, p.step_rpm),
+            q,
+            (float(step_deg), canonical_step_rpm(rpm, q.fs, step_deg)),
+        )
+        return Evaluator(problem, self.recorded, self.path_u0)
 
     def start_losses(self, starts: np.ndarray) -> np.ndarray:
         """The loss at each row of `starts`, non-finite ones as inf."""

@@ -1,0 +1,293 @@
+"""Fit speed: the fitted features' error against the solver step, and the time of a fit.
+
+Two parts, both in one run:
+
+- `accuracy`: for each case (race, defect size and profile, speed, sample rate, bearing), the
+  features `identify` fits (bands, raw lines, envelope lines) and their Jacobian columns
+  (d/d width, d/d d_r in the fit's unconstrained numbers) at each solver step, against the
+  paper's 0.01 deg. The loss divides each residual by about `loss.MODEL_TOLERANCE` (2 %) of
+  the feature, so a group whose entries are off by e (relative, root mean square) adds about
+  (e / 0.02)^2 times its weight to the loss of a perfect fit.
+- `timing`: `identify` with its defaults on a canonical recording (a 4 s 12 kHz synthetic
+  outer-race recording at 20 dB SNR, and CWRU record 105 where ../shared/data/cwru holds it),
+  warm (in-process, after a first call) and cold (a fresh process with no compilation cache),
+  at the fit's default step and at 0.01 deg as the peer, interleaved.
+
+    python benchmarks/fit_speed.py                 # both parts
+    python benchmarks/fit_speed.py --quick --json /tmp/fit_speed.json   # smoke test
+    python benchmarks/fit_speed.py --part accuracy
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import _common  # sibling module; sets the device count and x64 before JAX starts
+import numpy as np
+
+import bearing_jax as bj
+from bearing_jax.antialias import DEFAULT_OVERSAMPLE
+from bearing_jax.identify import IdentifyOptions, identify
+from bearing_jax.identify.loss import MODEL_TOLERANCE, LossWeights
+from bearing_jax.identify.parameters import Bounds, to_unconstrained
+from bearing_jax.identify.problem import Evaluator
+from bearing_jax.simulate import solver_step
+
+REFERENCE_STEP_DEG = 0.01  # the paper's step, the reference of the accuracy part
+# The steps compared (deg, as asked: the solver shrinks each to a whole number of RK4 steps per
+# internal sample), and the coarsest the internal grid allows (one RK4 step per sample).
+STEPS_DEG = (0.02, 0.05, 0.1, 0.12)
+GROUPS = ("bands", "raw_lines", "envelope_lines")
+# The cases: a base (6205, 12 kHz, 1750 rpm, outer race, a small flat defect) and one change
+# of it at a time, plus an inner-race spall; (name, fault, width m, d_r m, profile, rpm, fs,
+# bearing).
+CASES = (
+    ("base: outer, 0.15 mm x 2 um flat", "outer", 0.15e-3, 2e-6, "flat", 1750.0, 12e3, "6205"),
+    ("outer spall 3 mm x 30 um ball", "outer", 3e-3, 30e-6, "ball", 1750.0, 12e3, "6205"),
+    ("1200 rpm", "outer", 0.15e-3, 2e-6, "flat", 1200.0, 12e3, "6205"),
+    ("48 kHz", "outer", 0.15e-3, 2e-6, "flat", 1750.0, 48e3, "6205"),
+    ("6203", "outer", 0.15e-3, 2e-6, "flat", 1750.0, 12e3, "6203"),
+    ("inner race", "inner", 0.15e-3, 2e-6, "flat", 1750.0, 12e3, "6205"),
+    ("inner spall 2 mm x 20 um ball", "inner", 2e-3, 20e-6, "ball", 1750.0, 12e3, "6205"),
+    ("6203 inner", "inner", 0.15e-3, 2e-6, "flat", 1750.0, 12e3, "6203"),
+)
+QUICK_CASES = CASES[:1]
+# The timing part's canonical recording: the CWRU outer-race fault size, 4 s at 12 kHz, 20 dB.
+TIMING_DURATION_S, TIMING_SNR_DB, TIMING_SEED = 4.0, 20.0, 0
+CWRU_RECORD = Path(__file__).resolve().parent.parent.parent / "shared/data/cwru/105.mat"
+
+
+def coarsest_step_deg(rpm: float, fs: float) -> float:
+    """The step (deg) of one RK4 step per internal sample."""
+    return rpm * 6.0 / (DEFAULT_OVERSAMPLE * fs)
+
+
+def case_errors(case, steps: list[float]) -> dict:
+    """The fitted features' and Jacobian columns' relative errors at each of `steps` (deg)
+    against `REFERENCE_STEP_DEG`, one case."""
+    _, fault, width, depth, profile, rpm, fs, name = case
+    geometry = bj.bearing(name)
+    # The simulated features depend on the recording only through the feature spec (its
+    # length, rate, speed and fault): noise serves as the recording.
+    noise = np.random.default_rng(0).standard_normal(int(2.0 * fs))
+    bounds = Bounds.for_bearing(geometry, fault)
+    u = np.asarray(to_unconstrained(width, depth, bounds, rpm, rpm))
+    out = {}
+    ref = None
+    for step in [REFERENCE_STEP_DEG, *steps]:
+        options = IdentifyOptions(step_deg=step, profile=profile)
+        args = (noise, fs, rpm, fault, geometry, None, bounds, LossWeights(), options, None)
+        simulation = Evaluator.create(*args).simulate(u)
+        groups = {
+            g: (
+                np.asarray(getattr(simulation.features, g)),
+                np.asarray(getattr(simulation.jacobian, g)),
+            )
+            for g in GROUPS
+        }
+        if ref is None:
+            ref = groups
+            continue
+        row = {}
+        for g in GROUPS:
+            (f, jac), (f0, jac0) = groups[g], ref[g]
+            rel = (f - f0) / np.abs(f0)
+            # A column that is zero at the reference (d_r where the ball no longer reaches the
+            # pit's floor) is compared as it is: 0 where it stays zero.
+            norm0, diff = np.linalg.norm(jac0, axis=0), np.linalg.norm(jac - jac0, axis=0)
+            col = np.where(norm0 > 0, diff / np.where(norm0 > 0, norm0, 1.0), diff)
+            row[g] = {
+                "feature_rms": float(np.sqrt(np.mean(rel**2))),
+                "feature_max": float(np.max(np.abs(rel))),
+                "d_width": float(col[0]),
+                "d_depth": float(col[1]),
+                "loss_added": float(np.mean(rel**2) / MODEL_TOLERANCE**2),
+            }
+        n_sub, dt = solver_step(rpm, fs, step, DEFAULT_OVERSAMPLE)
+        row["substeps"] = n_sub
+        row["step_deg"] = dt * rpm * 6.0
+        out[f"{step:.4g}"] = row
+    return out
+
+
+def accuracy(quick: bool) -> dict:
+    results = {}
+    for case in QUICK_CASES if quick else CASES:
+        rpm, fs = case[5], case[6]
+        steps = [coarsest_step_deg(rpm, fs)] if quick else [*STEPS_DEG, coarsest_step_deg(rpm, fs)]
+        steps = sorted({s for s in steps if s <= coarsest_step_deg(rpm, fs) + 1e-12})
+        t = time.perf_counter()
+        results[case[0]] = case_errors(case, steps)
+        print(f"  {case[0]}: {time.perf_counter() - t:.1f} s", flush=True)
+    return results
+
+
+def print_accuracy(results: dict) -> None:
+    rows = []
+    for name, by_step in results.items():
+        for row in by_step.values():
+            cells = [name, f"{row['step_deg']:.3f} ({row['substeps']})"]
+            for g in GROUPS:
+                r = row[g]
+                cells.append(f"{r['feature_rms']:.1e} / {max(r['d_width'], r['d_depth']):.1e}")
+            cells.append(f"{sum(row[g]['loss_added'] for g in GROUPS):.2g}")
+            rows.append(cells)
+    header = [
+        "case",
+        "step deg (RK4 steps per sample)",
+        *[f"{g}: rms / jac" for g in GROUPS],
+        "loss added",
+    ]
+    print(_common.table(rows, header))
+
+
+def canonical_recording():
+    """The timing part's synthetic recording (signal, fs, rpm)."""
+    sim = bj.simulate(
+        bj.OuterRaceDefect(_common.WIDTH, _common.DEPTH),
+        rpm=_common.RPM,
+        duration=TIMING_DURATION_S,
+        fs=_common.FS,
+    )
+    x = bj.add_sensor_noise(np.asarray(sim.signal), TIMING_SNR_DB, seed=TIMING_SEED)
+    return np.asarray(x), _common.FS, _common.RPM
+
+
+def cwru_recording():
+    """CWRU record 105 (12 kHz drive end, inner race) and the fit model the CLI picks for a
+    catalog record, or None where the record is not there."""
+    if not CWRU_RECORD.exists():
+        return None
+    from bearing_jax.data import load_recording
+    from bearing_jax.identify import choose_fit_model
+
+    rec = load_recording(CWRU_RECORD)
+    _, model = choose_fit_model("auto", catalog_record=True)
+    return np.asarray(rec.signal, dtype=np.float64), rec.fs, rec.rpm, model
+
+
+def fit_once(x, fs, rpm, fault, step_deg, quick, model=None) -> dict:
+    """One `identify` with the CLI's defaults (quick: one start, two iterations) at
+    `step_deg`; its wall time (s) and estimate."""
+    settings = {"step_deg": step_deg}
+    if quick:
+        settings.update(n_starts=1, max_iterations=2)
+    options = IdentifyOptions(**settings) if model is None else model.options(**settings)
+    params = None if model is None else model.params
+    t = time.perf_counter()
+    r = identify(x, fs, rpm, fault=fault, params=params, options=options)
+    seconds = time.perf_counter() - t
+    return {"seconds": seconds, "width_mm": r.width * 1e3, "depth_um": r.depth * 1e6,
+            "loss": r.loss, "iterations": r.iterations}  # fmt: skip
+
+
+def cold_fit(recording: str, step_deg: float, quick: bool) -> dict:
+    """`fit_once` in a fresh process with the compilation cache off; the fit's own time and
+    the process's (imports and the recording included)."""
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": ""}
+    step = "default" if step_deg is None else repr(step_deg)
+    command = [sys.executable, __file__, "--cold", recording, "--step", step]
+    t = time.perf_counter()
+    out = subprocess.run(
+        command + (["--quick"] if quick else []), env=env, capture_output=True, text=True
+    )
+    wall = time.perf_counter() - t
+    if out.returncode != 0:
+        raise RuntimeError(out.stdout[-2000:] + out.stderr[-2000:])
+    fit = eval(out.stdout.strip().splitlines()[-1], {"inf": float("inf"), "nan": float("nan")})
+    return {**fit, "process_s": wall}
+
+
+def recordings(quick: bool) -> dict:
+    """The timing part's recordings: name -> (signal, fs, rpm, fault, fit model or None)."""
+    x, fs, rpm = canonical_recording()
+    if quick:
+        x = x[: int(1.0 * fs)]
+    out = {"synthetic outer 4 s 12 kHz 20 dB": (x, fs, rpm, "outer", None)}
+    cwru = None if quick else cwru_recording()
+    if cwru is not None:
+        out["CWRU 105 (inner)"] = (cwru[0], cwru[1], cwru[2], "inner", cwru[3])
+    return out
+
+
+def load_for_cold(name: str, quick: bool):
+    return recordings(quick)[name]
+
+
+def timing(quick: bool, repeats: int) -> dict:
+    steps = {"default": None, "0.01 deg": REFERENCE_STEP_DEG}
+    results = {}
+    for name, (x, fs, rpm, fault, model) in recordings(quick).items():
+        first = {k: fit_once(x, fs, rpm, fault, s, quick, model) for k, s in steps.items()}
+        warm = {k: [] for k in steps}
+        cold = {k: [] for k in steps}
+        for _ in range(repeats):
+            for k, s in steps.items():
+                warm[k].append(fit_once(x, fs, rpm, fault, s, quick, model))
+                cold[k].append(cold_fit(name, s, quick))
+        row = {}
+        for k in steps:
+            med = lambda runs, key: statistics.median(r[key] for r in runs)  # noqa: E731
+            n_sub = IdentifyOptions(step_deg=steps[k]).substeps(rpm, fs)
+            row[k] = {
+                "substeps": n_sub,
+                "step_deg": 6.0 * rpm / (DEFAULT_OVERSAMPLE * fs * n_sub),
+                "first_call_s": first[k]["seconds"],
+                "warm_s": med(warm[k], "seconds"),
+                "cold_s": med(cold[k], "seconds"),
+                "cold_process_s": med(cold[k], "process_s"),
+                "width_mm": warm[k][-1]["width_mm"],
+                "depth_um": warm[k][-1]["depth_um"],
+                "iterations": warm[k][-1]["iterations"],
+                "loss": warm[k][-1]["loss"],
+            }
+        results[name] = row
+        for k, r in row.items():
+            print(
+                f"  {name}, {k} ({r['step_deg']:.3f} deg, {r['substeps']} RK4 steps per"
+                f" sample): warm {r['warm_s']:.2f} s, cold"
+                f" {r['cold_s']:.2f} s ({r['cold_process_s']:.1f} s with imports), width"
+                f" {r['width_mm']:.4f} mm, d_r {r['depth_um']:.3f} um, {r['iterations']} it.",
+                flush=True,
+            )
+    return results
+
+
+def main() -> None:
+    p = _common.parser(__doc__.split("\n\n")[0])
+    p.add_argument("--part", choices=("accuracy", "timing", "both"), default="both")
+    p.add_argument("--cold", default=None, help=argparse_hidden())
+    p.add_argument("--step", default="default", help=argparse_hidden())
+    args = p.parse_args()
+    if args.cold is not None:
+        x, fs, rpm, fault, model = load_for_cold(args.cold, args.quick)
+        step = None if args.step == "default" else float(args.step)
+        print(fit_once(x, fs, rpm, fault, step, args.quick, model))
+        return
+    info = _common.machine()
+    _common.print_machine(info)
+    results = {}
+    if args.part in ("accuracy", "both"):
+        print("accuracy against 0.01 deg (relative rms of each group / its Jacobian columns):")
+        results["accuracy"] = accuracy(args.quick)
+        print_accuracy(results["accuracy"])
+    if args.part in ("timing", "both"):
+        repeats = args.repeats or (1 if args.quick else 3)
+        print(f"fit time, medians of {repeats} interleaved repeats:")
+        results["timing"] = timing(args.quick, repeats)
+    _common.write_json(args.json, "fit_speed", info, results)
+
+
+def argparse_hidden():
+    import argparse
+
+    return argparse.SUPPRESS
+
+
+if __name__ == "__main__":
+    main()
