@@ -20,10 +20,12 @@ Two parts, both in one run:
 
 from __future__ import annotations
 
+import json
 import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -34,6 +36,7 @@ import bearing_jax as bj
 from bearing_jax.antialias import DEFAULT_OVERSAMPLE
 from bearing_jax.identify import IdentifyOptions, identify
 from bearing_jax.identify.loss import MODEL_TOLERANCE, LossWeights
+from bearing_jax.identify.options import FIT_STEP_DEG
 from bearing_jax.identify.parameters import Bounds, to_unconstrained
 from bearing_jax.identify.problem import Evaluator
 from bearing_jax.simulate import solver_step
@@ -59,6 +62,7 @@ CASES = (
 QUICK_CASES = CASES[:1]
 # The timing part's canonical recording: the CWRU outer-race fault size, 4 s at 12 kHz, 20 dB.
 TIMING_DURATION_S, TIMING_SNR_DB, TIMING_SEED = 4.0, 20.0, 0
+QUICK_DURATION_S = 1.0  # --quick: a 1 s recording, one start, two iterations
 CWRU_RECORD = Path(__file__).resolve().parent.parent.parent / "shared/data/cwru/105.mat"
 
 
@@ -107,6 +111,10 @@ def case_errors(case, steps: list[float]) -> dict:
                 "d_width": float(col[0]),
                 "d_depth": float(col[1]),
                 "loss_added": float(np.mean(rel**2) / MODEL_TOLERANCE**2),
+                # The d_r column's size against the width column's at the reference, and its
+                # error on the width column's scale (where d_r barely moves the features).
+                "depth_scale": float(norm0[1] / norm0[0]),
+                "d_depth_on_width_scale": float(diff[1] / norm0[0]),
             }
         n_sub, dt = solver_step(rpm, fs, step, DEFAULT_OVERSAMPLE)
         row["substeps"] = n_sub
@@ -119,8 +127,9 @@ def accuracy(quick: bool) -> dict:
     results = {}
     for case in QUICK_CASES if quick else CASES:
         rpm, fs = case[5], case[6]
-        steps = [coarsest_step_deg(rpm, fs)] if quick else [*STEPS_DEG, coarsest_step_deg(rpm, fs)]
-        steps = sorted({s for s in steps if s <= coarsest_step_deg(rpm, fs) + 1e-12})
+        coarsest = coarsest_step_deg(rpm, fs)
+        steps = [FIT_STEP_DEG] if quick else [*STEPS_DEG, coarsest]
+        steps = sorted({s for s in steps if s <= coarsest + 1e-12})
         t = time.perf_counter()
         results[case[0]] = case_errors(case, steps)
         print(f"  {case[0]}: {time.perf_counter() - t:.1f} s", flush=True)
@@ -146,15 +155,15 @@ def print_accuracy(results: dict) -> None:
     print(_common.table(rows, header))
 
 
-def canonical_recording():
+def canonical_recording(duration: float = TIMING_DURATION_S):
     """The timing part's synthetic recording (signal, fs, rpm)."""
     sim = bj.simulate(
         bj.OuterRaceDefect(_common.WIDTH, _common.DEPTH),
         rpm=_common.RPM,
-        duration=TIMING_DURATION_S,
+        duration=duration,
         fs=_common.FS,
     )
-    x = bj.add_sensor_noise(np.asarray(sim.signal), TIMING_SNR_DB, seed=TIMING_SEED)
+    x = bj.add_sensor_noise(np.asarray(sim.signal), snr_db=TIMING_SNR_DB, seed=TIMING_SEED)
     return np.asarray(x), _common.FS, _common.RPM
 
 
@@ -186,12 +195,12 @@ def fit_once(x, fs, rpm, fault, step_deg, quick, model=None) -> dict:
             "loss": r.loss, "iterations": r.iterations}  # fmt: skip
 
 
-def cold_fit(recording: str, step_deg: float, quick: bool) -> dict:
-    """`fit_once` in a fresh process with the compilation cache off; the fit's own time and
-    the process's (imports and the recording included)."""
+def cold_fit(recording: Path, step_deg: float | None, quick: bool) -> dict:
+    """`fit_once` of the recording saved at `recording` (`save_recording`) in a fresh process
+    with the compilation cache off: the fit's own time, and the process's (imports included)."""
     env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": ""}
     step = "default" if step_deg is None else repr(step_deg)
-    command = [sys.executable, __file__, "--cold", recording, "--step", step]
+    command = [sys.executable, __file__, "--cold", str(recording), "--step", step]
     t = time.perf_counter()
     out = subprocess.run(
         command + (["--quick"] if quick else []), env=env, capture_output=True, text=True
@@ -199,37 +208,49 @@ def cold_fit(recording: str, step_deg: float, quick: bool) -> dict:
     wall = time.perf_counter() - t
     if out.returncode != 0:
         raise RuntimeError(out.stdout[-2000:] + out.stderr[-2000:])
-    fit = eval(out.stdout.strip().splitlines()[-1], {"inf": float("inf"), "nan": float("nan")})
-    return {**fit, "process_s": wall}
+    return {**json.loads(out.stdout.strip().splitlines()[-1]), "process_s": wall}
 
 
-def recordings(quick: bool) -> dict:
+def save_recording(path: Path, x, fs, rpm, fault, model) -> Path:
+    """The recording and its settings in one .npz, for `cold_fit`."""
+    np.savez(path, x=x, fs=fs, rpm=rpm, fault=fault, cwru_model=model is not None)
+    return path
+
+
+def load_recording_file(path: str):
+    """What `save_recording` wrote: (signal, fs, rpm, fault, fit model or None)."""
+    from bearing_jax.identify import choose_fit_model
+
+    z = np.load(path)
+    model = choose_fit_model("auto", catalog_record=True)[1] if bool(z["cwru_model"]) else None
+    return z["x"], float(z["fs"]), float(z["rpm"]), str(z["fault"]), model
+
+
+def recordings(quick: bool, cwru: bool = True) -> dict:
     """The timing part's recordings: name -> (signal, fs, rpm, fault, fit model or None)."""
-    x, fs, rpm = canonical_recording()
-    if quick:
-        x = x[: int(1.0 * fs)]
-    out = {"synthetic outer 4 s 12 kHz 20 dB": (x, fs, rpm, "outer", None)}
-    cwru = None if quick else cwru_recording()
+    duration = QUICK_DURATION_S if quick else TIMING_DURATION_S
+    x, fs, rpm = canonical_recording(duration)
+    out = {f"synthetic outer {duration:g} s 12 kHz 20 dB": (x, fs, rpm, "outer", None)}
+    cwru = cwru_recording() if cwru and not quick else None
     if cwru is not None:
         out["CWRU 105 (inner)"] = (cwru[0], cwru[1], cwru[2], "inner", cwru[3])
     return out
 
 
-def load_for_cold(name: str, quick: bool):
-    return recordings(quick)[name]
-
-
-def timing(quick: bool, repeats: int) -> dict:
-    steps = {"default": None, "0.01 deg": REFERENCE_STEP_DEG}
+def timing(quick: bool, repeats: int, cwru: bool = True) -> dict:
+    # --quick: the default step alone (the 0.01 deg peer adds compilations, not a check).
+    steps = {"default": None} if quick else {"default": None, "0.01 deg": REFERENCE_STEP_DEG}
     results = {}
-    for name, (x, fs, rpm, fault, model) in recordings(quick).items():
+    folder = Path(tempfile.mkdtemp(prefix="fit_speed_"))
+    for i, (name, (x, fs, rpm, fault, model)) in enumerate(recordings(quick, cwru).items()):
+        saved = save_recording(folder / f"recording{i}.npz", x, fs, rpm, fault, model)
         first = {k: fit_once(x, fs, rpm, fault, s, quick, model) for k, s in steps.items()}
         warm = {k: [] for k in steps}
         cold = {k: [] for k in steps}
         for _ in range(repeats):
             for k, s in steps.items():
                 warm[k].append(fit_once(x, fs, rpm, fault, s, quick, model))
-                cold[k].append(cold_fit(name, s, quick))
+                cold[k].append(cold_fit(saved, s, quick))
         row = {}
         for k in steps:
             med = lambda runs, key: statistics.median(r[key] for r in runs)  # noqa: E731
@@ -261,13 +282,14 @@ def timing(quick: bool, repeats: int) -> dict:
 def main() -> None:
     p = _common.parser(__doc__.split("\n\n")[0])
     p.add_argument("--part", choices=("accuracy", "timing", "both"), default="both")
+    p.add_argument("--no-cwru", action="store_true", help="time the synthetic recording only")
     p.add_argument("--cold", default=None, help=argparse_hidden())
     p.add_argument("--step", default="default", help=argparse_hidden())
     args = p.parse_args()
     if args.cold is not None:
-        x, fs, rpm, fault, model = load_for_cold(args.cold, args.quick)
+        x, fs, rpm, fault, model = load_recording_file(args.cold)
         step = None if args.step == "default" else float(args.step)
-        print(fit_once(x, fs, rpm, fault, step, args.quick, model))
+        print(json.dumps(fit_once(x, fs, rpm, fault, step, args.quick, model)))
         return
     info = _common.machine()
     _common.print_machine(info)
@@ -279,7 +301,7 @@ def main() -> None:
     if args.part in ("timing", "both"):
         repeats = args.repeats or (1 if args.quick else 3)
         print(f"fit time, medians of {repeats} interleaved repeats:")
-        results["timing"] = timing(args.quick, repeats)
+        results["timing"] = timing(args.quick, repeats, cwru=not args.no_cwru)
     _common.write_json(args.json, "fit_speed", info, results)
 
 

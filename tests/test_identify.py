@@ -37,6 +37,7 @@ from bearing_jax.identify.features import (
     recording_features,
     segment_starts,
 )
+from bearing_jax.identify.loss import FLOOR, MODEL_TOLERANCE
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
 from bearing_jax.identify.uncertainty import BootstrapStd, LaplaceStd, ProfileStd, laplace_std
 from bearing_jax.simulate import solver_step
@@ -236,18 +237,21 @@ def test_errors_at_the_prediction_remove_the_self_weighting_bias(model_features)
 
 
 def test_fit_step_reads_the_features_of_the_papers_step(model_features):
-    # The fit's solver step takes 2 RK4 steps per internal sample at 12 kHz and 1750 rpm
-    # (the paper's 0.01 deg takes 22), and its features are the paper step's to far below the
-    # loss's 2 % model tolerance.
+    # The fit's solver step takes 3 RK4 steps per internal sample at 12 kHz and 1750 rpm
+    # (the paper's 0.01 deg takes 22), and its features are the paper step's to a small
+    # fraction of the error the loss divides each residual by (2 % of the feature, floored
+    # at 1e-3 of the group's mean).
     n_sub = IdentifyOptions().substeps(RPM, FS)
-    assert n_sub == 2 and IdentifyOptions(step_deg=0.01).substeps(RPM, FS) == 22
+    assert n_sub == 3 and IdentifyOptions(step_deg=0.01).substeps(RPM, FS) == 22
     step = 6.0 * RPM / (DEFAULT_OVERSAMPLE * FS * n_sub)
     assert solver_step(RPM, FS, step, DEFAULT_OVERSAMPLE)[0] == n_sub
     defect = bj.OuterRaceDefect(TRUE_WIDTH, TRUE_DEPTH)
     sim = bj.simulate(defect, rpm=RPM, duration=0.2, fs=FS, settle=0.05, step_deg=step)
     coarse = features(sim.signal, FS, RPM, G, SPEC)
     for fit, paper in zip(coarse.fitted(), model_features.fitted(), strict=True):
-        np.testing.assert_allclose(np.asarray(fit), np.asarray(paper), rtol=1e-3)
+        fit, paper = np.asarray(fit), np.asarray(paper)
+        error = np.hypot(MODEL_TOLERANCE * paper, FLOOR * np.mean(np.abs(paper)))
+        assert np.max(np.abs(fit - paper) / error) < 0.01
 
 
 def test_wrong_width_costs_more(recording, model_features):

@@ -20,6 +20,7 @@ SCRIPTS = {
     "gradient_cost": ["cost_vs_forward", "temp_bytes", "gradients"],
     "vs_scipy_diffrax": ["runs", "time_to_accuracy", "reference_lines"],
     "roofline": ["step_cost", "peak", "reached"],
+    "fit_speed": ["accuracy", "timing"],
 }
 
 

@@ -328,7 +328,7 @@ def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) 
     pieces = [profile_offsets(u, i, laplace[i], bounds, options.std.points) for i in range(2)]
     rows = np.concatenate([u[None, :]] + [rows for _, rows in pieces])
     if options.n_starts > 1:
-        losses = _start_losses(evaluator, rows, options, ranking=False)
+        losses = _start_losses(evaluator, rows, options)
     else:
         losses = np.asarray([evaluator.evaluate(row, evaluator.recorded)[2] for row in rows])
     rises = losses[1:] - losses[0]
@@ -360,16 +360,11 @@ def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:
     return np.stack([np.asarray(to_unconstrained(w, d, bounds, rpm, rpm)) for w, d in guesses])
 
 
-def _start_losses(
-    evaluator: Evaluator, starts: np.ndarray, options: IdentifyOptions, *, ranking: bool = True
-):
+def _start_losses(evaluator: Evaluator, starts: np.ndarray, options: IdentifyOptions):
     """The loss at each start, in vmapped batches of `options.n_starts` rows (one compiled
-    shape however many starts the scan adds; the last batch padded with its first row); with
-    `ranking`, at `options.start_step_deg` where it names a step."""
+    shape however many starts the scan adds; the last batch padded with its first row)."""
     if len(starts) == 1:
         return np.zeros(1)
-    if ranking and options.start_step_deg is not None:
-        evaluator = evaluator.at_step(options.start_step_deg)
     size = max(min(options.n_starts, len(starts)), 1)
     losses = []
     for lo in range(0, len(starts), size):

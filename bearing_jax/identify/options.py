@@ -19,15 +19,18 @@ from .uncertainty import BootstrapStd, LaplaceStd, ProfileStd
 OUTER_WINDOW_S = 0.2
 INNER_WINDOW_S = 0.5
 # The fit's solver step: the finer of FIT_STEP_DEG of shaft rotation and FIT_STEP_S, shrunk to
-# a whole number of RK4 steps per internal sample (`simulate.solver_step`): 2 at 12 kHz from
-# 0 to 1750 rpm, 1 at 48 kHz. Measured against the paper's 0.01 deg (benchmarks/fit_speed.py,
-# both races, 0.15 mm flat defects and 2-3 mm ball-profile spalls, 1200 and 1750 rpm, 12 and
-# 48 kHz, the 6205 and 6203), the fitted features stay within 1e-4 (relative, rms per group),
-# a loss change of at most (1e-4 / loss.MODEL_TOLERANCE)^2 = 2.5e-5, and their Jacobian
-# columns within 1e-3; one RK4 step per 12 kHz internal sample (0.15-0.22 deg, 21 us) is off
-# by up to 1.5e-3 in the features and 4e-2 in the Jacobian.
-FIT_STEP_DEG = 0.12
-FIT_STEP_S = 11e-6
+# a whole number of RK4 steps per internal sample (`simulate.solver_step`): 3 at 12 kHz up to
+# 1920 rpm (0.073 deg at 1750 rpm, against the paper's 0.01 deg: 22), 1 at 48 kHz up to
+# 2560 rpm. Measured against the paper's step (benchmarks/fit_speed.py: both races, 0.15 mm
+# flat defects and 2-3 mm ball-profile spalls, 1200 and 1750 rpm, 12 and 48 kHz, the 6205 and
+# 6203), at the step this rule gives in each case the fitted features stay within 3e-5
+# (relative, rms per group: a loss change of at most (3e-5 / loss.MODEL_TOLERANCE)^2 = 2e-6),
+# the width's Jacobian column within 2e-3 and d_r's within 2e-4 (where d_r moves the features:
+# not for the ball-profile spalls). Two steps per 12 kHz internal sample (0.11 deg, 10 us at
+# 1750 rpm) are off by 1.7e-3 on an inner-race defect (a loss change of 0.02), one step by up
+# to 5e-3.
+FIT_STEP_DEG = 0.08
+FIT_STEP_S = 7e-6
 
 
 class IdentifyOptions(eqx.Module):
@@ -52,8 +55,6 @@ class IdentifyOptions(eqx.Module):
             the finer of `FIT_STEP_DEG` and `FIT_STEP_S` (`fit_substeps`), coarser than
             `simulate`'s 0.01 deg (the paper's) where the features do not tell the two apart
             (docs/identification.md). Any step may be asked for.
-        start_step_deg: the solver step (deg) of the starts' losses, which only rank them;
-            None: `step_deg`.
         profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
             the drop a ball can reach into a pit narrower than itself, `defects.ball_drop`).
         coherent_raw_lines: read the raw-spectrum lines that one window does not measure
@@ -89,7 +90,6 @@ class IdentifyOptions(eqx.Module):
     sim_duration: float | None = None
     settle: float = 0.05
     step_deg: float | None = None
-    start_step_deg: float | None = None
     profile: str = "flat"
     coherent_raw_lines: bool = True
     interval_prior: bool = False

@@ -402,17 +402,6 @@ class Evaluator(eqx.Module):
         simulation, ev, _ = self.evaluate(u, self.recorded)
         return self.reweighted(u, simulation, ev)
 
-    def at_step(self, step_deg: float) -> Evaluator:
-        """This evaluator with the solver at `step_deg` (deg of shaft rotation)."""
-        q = self.problem
-        rpm = float(q.rpm) * (1.0 + q.bounds.rpm_tolerance)
-        problem = eqx.tree_at(
-            lambda p: (p.step_deg, p.step_rpm),
-            q,
-            (float(step_deg), canonical_step_rpm(rpm, q.fs, step_deg)),
-        )
-        return Evaluator(problem, self.recorded, self.path_u0)
-
     def start_losses(self, starts: np.ndarray) -> np.ndarray:
         """The loss at each row of `starts`, non-finite ones as inf."""
         losses = np.asarray(start_losses(jnp.asarray(starts), self.problem, self.recorded))
