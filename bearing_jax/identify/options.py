@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import equinox as eqx
 
+from ..antialias import DEFAULT_OVERSAMPLE
 from ..defects import OuterRaceDefect, defect_type
 from ..geometry import BearingGeometry, bearing
+from ..simulate import solver_step
 from .features import sideband_resolving_turns
 from .methods import AbstractFitMethod, LevenbergMarquardt, fit_method
 from .transfer_path import TransferPathFit
@@ -14,6 +18,19 @@ from .uncertainty import BootstrapStd, LaplaceStd, ProfileStd
 # Default feature windows (s); the inner race's is rounded to whole shaft turns.
 OUTER_WINDOW_S = 0.2
 INNER_WINDOW_S = 0.5
+# The fit's solver step: the finer of FIT_STEP_DEG of shaft rotation and FIT_STEP_S, shrunk to
+# a whole number of RK4 steps per internal sample (`simulate.solver_step`): 3 at 12 kHz up to
+# 1920 rpm (0.073 deg at 1750 rpm, against the paper's 0.01 deg: 22), 1 at 48 kHz up to
+# 2560 rpm. Measured against the paper's step (benchmarks/fit_speed.py: both races, 0.15 mm
+# flat defects and 2-3 mm ball-profile spalls, 1200 and 1750 rpm, 12 and 48 kHz, the 6205 and
+# 6203), at the step this rule gives in each case the fitted features stay within 3e-5
+# (relative, rms per group: a loss change of at most (3e-5 / loss.MODEL_TOLERANCE)^2 = 2e-6),
+# the width's Jacobian column within 2e-3 and d_r's within 2e-4 (where d_r moves the features:
+# not for the ball-profile spalls). Two steps per 12 kHz internal sample (0.11 deg, 10 us at
+# 1750 rpm) are off by 1.7e-3 on an inner-race defect (a loss change of 0.02), one step by up
+# to 5e-3.
+FIT_STEP_DEG = 0.08
+FIT_STEP_S = 7e-6
 
 
 class IdentifyOptions(eqx.Module):
@@ -34,7 +51,10 @@ class IdentifyOptions(eqx.Module):
             spans whole turns (the Hann window's squared weights then have no component at
             the turn's harmonics).
         settle: seconds simulated and dropped before each evaluation.
-        step_deg: solver step (degrees of shaft rotation).
+        step_deg: solver step (degrees of shaft rotation) of the fit's evaluations; None:
+            the finer of `FIT_STEP_DEG` and `FIT_STEP_S` (`fit_substeps`), coarser than
+            `simulate`'s 0.01 deg (the paper's) where the features do not tell the two apart
+            (docs/identification.md). Any step may be asked for.
         profile: the defect profile fitted: "flat" (the paper's) or "ball" (d_r capped at
             the drop a ball can reach into a pit narrower than itself, `defects.ball_drop`).
         coherent_raw_lines: read the raw-spectrum lines that one window does not measure
@@ -69,7 +89,7 @@ class IdentifyOptions(eqx.Module):
     max_iterations: int = 25
     sim_duration: float | None = None
     settle: float = 0.05
-    step_deg: float = 0.01
+    step_deg: float | None = None
     profile: str = "flat"
     coherent_raw_lines: bool = True
     interval_prior: bool = False
@@ -79,6 +99,13 @@ class IdentifyOptions(eqx.Module):
     std: LaplaceStd | BootstrapStd | ProfileStd = LaplaceStd()
     rtol: float = 1e-4
     step_tol: float = 1e-3
+
+    def substeps(self, rpm: float, fs: float) -> int:
+        """RK4 steps per internal sample of the fit's evaluations at speed `rpm` (rev/min, the
+        fastest searched) and sample rate `fs` (Hz)."""
+        if self.step_deg is not None:
+            return solver_step(rpm, fs, self.step_deg, DEFAULT_OVERSAMPLE)[0]
+        return fit_substeps(rpm, fs)
 
     def window_seconds(
         self, fault: str, rpm: float, geometry: BearingGeometry | str = "6205"
@@ -93,3 +120,11 @@ class IdentifyOptions(eqx.Module):
         turn = 60.0 / rpm
         turns = max(round(INNER_WINDOW_S / turn), 1, sideband_resolving_turns(bearing(geometry)))
         return turns * turn
+
+
+def fit_substeps(rpm: float, fs: float) -> int:
+    """RK4 steps per internal sample of the fit's default step at `rpm` (rev/min) and `fs`
+    (Hz): the fewest for a step at most `FIT_STEP_DEG` and at most `FIT_STEP_S`."""
+    by_angle = solver_step(rpm, fs, FIT_STEP_DEG, DEFAULT_OVERSAMPLE)[0]
+    by_time = math.ceil(1.0 / (DEFAULT_OVERSAMPLE * fs * FIT_STEP_S) - 1e-9)
+    return max(by_angle, by_time, 1)
