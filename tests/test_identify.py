@@ -118,7 +118,8 @@ def test_warnings_flag_a_misfit_a_loose_depth_and_an_estimate_on_the_edge():
         return Identification(
             width=3e-4, depth=2e-6, width_std=1e-6, depth_std=depth_std, rpm=1750.0,
             loss=loss, history=np.ones(2), converged=True, iterations=3, seconds=1.0,
-            gain=1.0, noise=0.0, recorded=None, simulated=None, at_bound=at_bound,
+            gain=1.0, noise=0.0, envelope_gain=1.0, recorded=None, simulated=None,
+            at_bound=at_bound,
         )  # fmt: skip
 
     assert result(0.2e-6).warnings() == []

@@ -194,6 +194,7 @@ def result(
         seconds=time.perf_counter() - t_start,
         gain=float(ev.gain),
         noise=float(ev.noise),
+        envelope_gain=float(ev.envelope_gain),
         recorded=evaluator.recorded,
         simulated=ev.simulated,
         at_bound=at_bound(own),

@@ -167,13 +167,15 @@ class Simulation(eqx.Module):
 
 
 class Evaluation(eqx.Module):
-    """The residuals at u, their Jacobian, the closed-form gain and noise, the features."""
+    """The residuals at u, their Jacobian, the closed-form gain and noise, the features, and
+    the envelope lines' gain (`gain` unless `LossWeights.envelope_gain` is "own")."""
 
     jacobian: Array
     residuals: Array
     gain: Array
     noise: Array
     simulated: Features
+    envelope_gain: Array
 
     def predicted(self, recorded: Features) -> Features:
         """The recorded features as the model predicts them here (`loss.expected_features`)."""
@@ -226,7 +228,7 @@ def evaluate(
     direct = jax.jacfwd(lambda v: problem.residuals(v, sim, recorded, reference)[0])(u)
     _, along = jax.linearize(lambda f: problem.residuals(u, f, recorded, reference)[0], sim)
     through = jax.vmap(along, in_axes=-1, out_axes=-1)(simulation.jacobian)
-    return Evaluation(direct + through, r, out.gain, out.noise, sim)
+    return Evaluation(direct + through, r, out.gain, out.noise, sim, out.envelope_gain)
 
 
 @eqx.filter_jit

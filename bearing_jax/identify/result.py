@@ -29,6 +29,8 @@ class Identification(eqx.Module):
         converged: whether the stopping rule was met within the budget.
         iterations: iterations run. seconds: wall time.
         gain, noise: closed-form transfer gain and white-noise level at the optimum.
+        envelope_gain: the envelope lines' gain (`gain` unless `LossWeights.envelope_gain`
+            is "own").
         recorded, simulated: features of the recording and of the fitted simulation.
         at_bound: (width, depth): whether each estimate sits on its search box's edge
             (within 1 % of the box, in log scale).
@@ -50,6 +52,7 @@ class Identification(eqx.Module):
     seconds: float
     gain: float
     noise: float
+    envelope_gain: float
     recorded: Features
     simulated: Features
     at_bound: tuple[bool, bool] = (False, False)

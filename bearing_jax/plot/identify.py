@@ -27,9 +27,9 @@ def plot_identification(result, path=None, *, dpi: int = 110) -> Figure:
     ax = fig.add_subplot(grid[0, 1])
     k = np.arange(1, len(rec.envelope_lines) + 1)
     ax.bar(k - 0.2, np.asarray(rec.envelope_lines), 0.4, label="recording")
-    # The envelope lines' own gain where the fit gave them one (`LossWeights.envelope_gain`).
-    envelope_gain = getattr(result, "envelope_gain", result.gain)
-    ax.bar(k + 0.2, envelope_gain * np.asarray(sim.envelope_lines), 0.4, label="fitted model")
+    # At the envelope lines' own gain where the fit gave them one (`LossWeights.envelope_gain`).
+    fitted = result.envelope_gain * np.asarray(sim.envelope_lines)
+    ax.bar(k + 0.2, fitted, 0.4, label="fitted model")
     ax.set_xlabel("envelope line (harmonics, then sidebands)")
     ax.set_ylabel("height (u^2)")
     ax.set_title("Squared-envelope lines")
