@@ -354,6 +354,12 @@ def segment_starts(n_samples: int, segment: int) -> np.ndarray:
     return starts
 
 
+def segments(x: Array, segment: int) -> Array:
+    """The 50 %-overlapping windows of `segment` samples of x (`segment_starts`), stacked."""
+    starts = segment_starts(x.shape[-1], segment)
+    return x[jnp.asarray(starts)[:, None] + jnp.arange(segment)[None, :]]
+
+
 def recording_features(
     x: ArrayLike,
     fs: float,
@@ -388,8 +394,7 @@ def recording_features(
     # The recording's own fault frequency (all kinematic lines scale with the speed).
     f0 = defect_type(spec.fault).fault_frequency(geometry, rpm)
     rpm = rpm * line_frequency_scale(x, fs, f0, spec)
-    starts = segment_starts(n, segment)
-    windows = x[jnp.asarray(starts)[:, None] + jnp.arange(segment)[None, :]]
+    windows = segments(x, segment)
     per_window = jax.vmap(lambda w: features(w, fs, rpm, geometry, spec))(windows)
     independent = max(n / segment, 1.0)
 
@@ -465,8 +470,7 @@ def coherent_fraction(x: ArrayLike, fs: float, f0_hz: float, segment: int, n: in
         )
     x = jnp.asarray(x)
     x = x - jnp.mean(x)
-    starts = segment_starts(x.shape[-1], segment)
-    windows = x[jnp.asarray(starts)[:, None] + jnp.arange(segment)[None, :]]
+    windows = segments(x, segment)
     w = jnp.asarray(np.hanning(segment), x.dtype)
     power = jnp.mean(jnp.abs(jnp.fft.rfft(windows * w, axis=-1)) ** 2, axis=0)
     centre = np.rint(k * f0_hz / df).astype(int)
