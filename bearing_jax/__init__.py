@@ -12,6 +12,7 @@ from .defects import DEFECT_TYPES as DEFECT_TYPES
 from .defects import FAULTS as FAULTS
 from .defects import AbstractDefect as AbstractDefect
 from .defects import BallDefect as BallDefect
+from .defects import BallWander as BallWander
 from .defects import InnerRaceDefect as InnerRaceDefect
 from .defects import NoDefect as NoDefect
 from .defects import OuterRaceDefect as OuterRaceDefect

@@ -11,16 +11,18 @@ from __future__ import annotations
 
 import abc
 import math
+import statistics
 from typing import ClassVar
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
 from ._checks import NON_NEGATIVE, POSITIVE, check
-from ._kernels import floor_remainder, logistic, smooth_max0
-from .geometry import BearingGeometry, fault_frequencies
+from ._kernels import floor_remainder, logistic, sin_cos, smooth_max0
+from .geometry import BearingGeometry, bearing, fault_frequencies
 
 # Default edge length (m): about 3 solver steps of surface travel at 1750 rpm and 0.01 deg,
 # short against the smallest CWRU pit (0.178 mm).
@@ -315,6 +317,142 @@ class InnerRaceDefect(_RaceDefect):
         return self._expand(geometry, parts)
 
 
+# Ball-defect wander (`BallWander`). Its slow phase advances once per `cycle_revolutions`
+# cage revolutions, to within this fraction; the integer orders searched for it are bounded so
+# that a few dozen candidates per spin order always contain one (checked for every preset).
+WANDER_CYCLE_TOLERANCE = 0.25
+WANDER_MAX_SPIN_ORDER = 16
+WANDER_MAX_CAGE_ORDER = 32
+# Width of the visibility's on/off transitions, in rms of the wander process: a defect fades in
+# or out over about a tenth of the process's swing, a few spins at the default cycle.
+WANDER_SOFTNESS = 0.1
+
+
+def _wander_orders(geometry: BearingGeometry, cycle_revolutions: float) -> tuple[int, int, int]:
+    """Integer orders (cage, shaft, spin) whose combination of the three angles advances at
+    1 / `cycle_revolutions` of the cage rate (within `WANDER_CYCLE_TOLERANCE`): the fewest
+    cage turns first (cage slip then barely moves it), then the smallest orders."""
+    gamma = float(geometry.diameter_ratio)
+    cage = 0.5 * (1.0 - gamma)  # cage and spin rates in shaft revolutions (Eqs. 3, 11)
+    spin = 0.5 * float(geometry.pitch_diameter) / float(geometry.ball_diameter) * (1 - gamma**2)
+    target = cage / cycle_revolutions
+    best = None
+    for a in sorted(range(-WANDER_MAX_CAGE_ORDER, WANDER_MAX_CAGE_ORDER + 1), key=abs):
+        for c in range(WANDER_MAX_SPIN_ORDER + 1):
+            b = round(target - a * cage - c * spin)
+            rate = a * cage + b + c * spin
+            if (a, b, c) != (0, 0, 0) and abs(rate / target - 1.0) <= WANDER_CYCLE_TOLERANCE:
+                key = (abs(a), abs(b) + c)
+                if best is None or key < best[0]:
+                    best = (key, (a, b, c))
+        if best is not None:
+            return best[1]
+    raise ValueError(
+        f"no wander cycle of {cycle_revolutions} cage revolutions for this geometry: "
+        "choose another cycle_revolutions"
+    )
+
+
+def _harmonics(slow: Array, n: int) -> tuple[Array, Array]:
+    """cos(k slow) and sin(k slow), k = 1..n, shape (n, *slow.shape): one sin and cos, then
+    the angle-addition recurrence (a few multiplications per harmonic in the hot loop)."""
+    sin1, cos1 = sin_cos(slow)
+    cos_k, sin_k = [cos1], [sin1]
+    for _ in range(n - 1):
+        c, s = cos_k[-1], sin_k[-1]
+        cos_k.append(c * cos1 - s * sin1)
+        sin_k.append(s * cos1 + c * sin1)
+    return jnp.stack(cos_k), jnp.stack(sin_k)
+
+
+def _series(coefficients: tuple, harmonics: tuple[Array, Array]) -> Array:
+    """sum_k a_k cos(k slow) - b_k sin(k slow), k = 1..n, from `coefficients` ((a_k), (b_k))
+    and `_harmonics(slow, n)`."""
+    cos_k, sin_k = harmonics
+    trailing = (1,) * (cos_k.ndim - 1)
+    a, b = (np.asarray(c, dtype=cos_k.dtype).reshape((-1,) + trailing) for c in coefficients)
+    return jnp.sum(a * cos_k - b * sin_k, axis=0)
+
+
+def _random_series(rng: np.random.Generator, n: int) -> tuple:
+    """Coefficients ((a_k), (b_k)) of sqrt(2 / n) sum_k cos(k slow + phase_k), k = 1..n, with
+    seeded random phases: unit rms over the slow phase."""
+    phases = rng.uniform(0.0, 2.0 * np.pi, n)
+    scale = math.sqrt(2.0 / n)
+    return tuple(tuple(float(v) * scale for v in f(phases)) for f in (np.cos, np.sin))
+
+
+class BallWander(eqx.Module):
+    """Seeded slow wander of a ball's spin axis: its defect meets the races only part of
+    the time, and its spin phase drifts (docs/model.md, "Ball faults that come and go").
+
+    The wander follows a slow phase psi = a cage + b shaft + c spin (integer orders, so it
+    is a smooth function of the model's wrapped angles) that advances once per about
+    `cycle_revolutions` cage revolutions. Two random Fourier series of psi of unit rms
+    (harmonics 1..n, seeded phases) drive it: the defect's visibility, a logistic of the
+    first series that is 1 (the defect meets the contact track) a fraction `duty` of the
+    time and 0 otherwise, changing over 4-32 cage revolutions at the defaults; and a drift
+    of the defect's spin phase, `phase_rms` (rad) times the second series. Both are smooth
+    in the angles and leave the defect's width and depth differentiable. Build it with
+    `BallWander.random(geometry, ...)`: the orders depend on the bearing's kinematic ratios.
+    """
+
+    orders: tuple[int, int, int] = eqx.field(static=True)  # (cage, shaft, spin)
+    # Cosine and sine coefficients ((a_k), (b_k)), k = 1..n: static, so that they are
+    # constants of the compiled solver loop and a defect's array fields stay its width,
+    # depth and angle (one value, or one per configuration of a batch).
+    visibility_series: tuple = eqx.field(static=True)
+    drift_series: tuple = eqx.field(static=True)  # of the drift, per unit of phase_rms
+    threshold: float = eqx.field(static=True)  # the visibility's level, in rms of its series
+    phase_rms: float = eqx.field(static=True)  # rad
+
+    @classmethod
+    def random(
+        cls,
+        geometry: BearingGeometry | str,
+        seed: int = 0,
+        duty: float = 0.5,
+        cycle_revolutions: float = 32.0,
+        phase_rms: float = 0.0,
+        n: int = 8,
+    ) -> BallWander:
+        """A wander of `geometry` (a `BearingGeometry` or preset name): visible a fraction
+        `duty` (0 < duty <= 1) of the time, slowest cycle `cycle_revolutions` cage
+        revolutions, spin-phase drift `phase_rms` rad, `n` harmonics."""
+        if not 0.0 < duty <= 1.0:
+            raise ValueError(f"wander duty must lie in (0, 1], got {duty!r}")
+        if not cycle_revolutions > 0.0:
+            raise ValueError(
+                f"wander cycle_revolutions must be positive, got {cycle_revolutions!r}"
+            )
+        if n < 1:
+            raise ValueError(f"wander harmonics n must be at least 1, got {n!r}")
+        rng = np.random.default_rng(seed)
+        # The series is near Gaussian (a sum of n cosines of random phase): the defect is
+        # visible where it exceeds its (1 - duty) quantile; duty 1 keeps it always visible.
+        threshold = -1e3 if duty == 1.0 else statistics.NormalDist().inv_cdf(1.0 - duty)
+        return cls(
+            orders=_wander_orders(bearing(geometry), cycle_revolutions),
+            visibility_series=_random_series(rng, n),
+            drift_series=_random_series(rng, n),
+            threshold=float(threshold),
+            phase_rms=float(phase_rms),
+        )
+
+    def slow_phase(self, cage_angle: Array, shaft_angle: Array, spin_angle: Array) -> Array:
+        """psi (rad) at the model's three angles."""
+        a, b, c = self.orders
+        return a * cage_angle + b * shaft_angle + c * spin_angle
+
+    def state(self, slow: Array) -> tuple[Array, Array]:
+        """(visibility, drift) at slow phase `slow`: how much of the defect meets the races,
+        in [0, 1], and its spin-phase drift (rad)."""
+        harmonics = _harmonics(slow, len(self.visibility_series[0]))
+        level = _series(self.visibility_series, harmonics) - self.threshold
+        drift = self.phase_rms * _series(self.drift_series, harmonics)
+        return logistic(level / WANDER_SOFTNESS), drift
+
+
 class BallDefect(AbstractDefect):
     """A defect on one ball, striking the inner and the outer race once per spin (Eq. 11).
 
@@ -324,6 +462,8 @@ class BallDefect(AbstractDefect):
         ball: index of the defective ball (static).
         angle: spin angle of the defect at t = 0 (rad).
         edge: sigmoid edge length (m).
+        wander: None (the defect spins about a fixed axis and strikes at every spin, the
+            paper's Eq. 11), or a `BallWander`: its impacts come and go.
     """
 
     fault: ClassVar[str] = "ball"
@@ -335,9 +475,11 @@ class BallDefect(AbstractDefect):
     ball: int = eqx.field(static=True)
     angle: ArrayLike
     edge: ArrayLike
+    wander: BallWander | None
 
-    def __init__(self, width, depth, ball=0, angle=0.0, edge=DEFAULT_EDGE):
+    def __init__(self, width, depth, ball=0, angle=0.0, edge=DEFAULT_EDGE, wander=None):
         self.width, self.depth, self.ball, self.angle, self.edge = width, depth, ball, angle, edge
+        self.wander = wander
 
     @classmethod
     def fault_frequency(cls, geometry, rpm):
@@ -357,9 +499,9 @@ class BallDefect(AbstractDefect):
         return geometry.ball_radius
 
     def clearance(self, geometry, ball_angles, shaft_angle, spin_angle):
-        return self.expand_clearance(
-            geometry, self.clearance_parts(geometry, None, shaft_angle, spin_angle), ball_angles
-        )
+        # Ball 0's position is the cage angle.
+        parts = self.clearance_parts(geometry, ball_angles[0], shaft_angle, spin_angle)
+        return self.expand_clearance(geometry, parts, ball_angles)
 
     def clearance_parts(self, geometry, cage_angle, shaft_angle, spin_angle):
         radius = geometry.ball_radius
@@ -367,9 +509,15 @@ class BallDefect(AbstractDefect):
         # Eq. (11): the defect faces a race while its spin angle lies in (0, phi_b) or
         # (pi, pi + phi_b); both windows are centred at half the width.
         phase = spin_angle + self.angle - half / radius
+        if self.wander is not None:
+            slow = self.wander.slow_phase(cage_angle, shaft_angle, spin_angle)
+            visibility, drift = self.wander.state(slow)
+            phase = phase + drift
         hit = sum(
             smooth_window(wrap_angle(phase - c) * radius, half, self.edge) for c in (0.0, jnp.pi)
         )
+        if self.wander is not None:
+            hit = hit * visibility
         return self.depth * hit
 
     def expand_clearance(self, geometry, parts, ball_angles):

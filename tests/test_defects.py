@@ -115,3 +115,101 @@ def test_ball_profile_caps_depth_at_the_reachable_drop():
     )
     with pytest.raises(ValueError, match="profile"):
         bj.OuterRaceDefect(w, 1e-6, profile="round")
+
+
+def _constant_speed_angles(rpm, t):
+    """(cage, shaft, spin) angles (rad, wrapped) of a run without slip, as simulate's output
+    samples see them (t = 0 at the first sample)."""
+    m = bj.BearingModel.build(rpm=rpm, geometry=G)
+    return [jnp.mod(float(r) * t, 2 * jnp.pi) for r in (m.cage_rate, m.shaft_rate, m.spin_rate)]
+
+
+def _strikes(rpm, t):
+    """Index of the half spin (one strike of a ball defect) each time of `t` falls in."""
+    spin_rate = float(bj.BearingModel.build(rpm=rpm, geometry=G).spin_rate)
+    return np.floor(spin_rate * np.asarray(t) / np.pi).astype(int)
+
+
+def test_wandering_ball_defect_comes_and_goes():
+    # Per strike (half a spin), the fixed-axis defect always reaches its full depth; the
+    # wandering one reaches it on some strikes and stays near zero on others, and is
+    # visible about `duty` of the time.
+    depth = 3e-6
+    wander = bj.BallWander.random(G, seed=1, duty=0.5, cycle_revolutions=2.0)
+    fixed, wandering = (bj.BallDefect(0.3e-3, depth, wander=w) for w in (None, wander))
+    t = jnp.arange(0.0, 0.4, 5e-6)
+    angles = _constant_speed_angles(1800.0, t)
+    strike = _strikes(1800.0, t)
+    n = strike.max()  # the last strike is cut short
+    for defect, full in ((fixed, n), (wandering, None)):
+        c = np.asarray(defect.clearance_parts(G, *angles))
+        peaks = np.array([c[strike == j].max() for j in range(n)]) / depth
+        if full:
+            np.testing.assert_allclose(peaks, 1.0, atol=1e-6)
+        else:
+            assert np.sum(peaks > 0.99) >= 0.2 * n and np.sum(peaks < 0.01) >= 0.2 * n
+    visibility, drift = wander.state(wander.slow_phase(*angles))
+    assert 0.35 < float(jnp.mean(visibility > 0.5)) < 0.65
+    assert float(jnp.max(jnp.abs(drift))) == 0.0  # phase_rms 0: no drift
+
+
+def test_wander_always_visible_is_the_fixed_axis_defect():
+    t = jnp.linspace(0.0, 0.2, 20001)
+    angles = _constant_speed_angles(1200.0, t)
+    fixed = bj.BallDefect(0.3e-3, 3e-6)
+    always = bj.BallDefect(0.3e-3, 3e-6, wander=bj.BallWander.random(G, duty=1.0))
+    np.testing.assert_allclose(
+        always.clearance_parts(G, *angles), fixed.clearance_parts(G, *angles), atol=1e-18
+    )
+
+
+def test_wander_drift_moves_the_strikes_and_keeps_the_depth_differentiable():
+    t = jnp.linspace(0.0, 0.1, 2001)
+    angles = _constant_speed_angles(1200.0, t)
+    wander = bj.BallWander.random(G, seed=3, duty=1.0, phase_rms=0.5, cycle_revolutions=2.0)
+    drift = wander.state(wander.slow_phase(*angles))[1]
+    assert 0.2 < float(jnp.std(drift)) < 1.0
+
+    def total(width, depth):
+        d = bj.BallDefect(width, depth, wander=wander)
+        balls = angles[0] + jnp.arange(G.n_balls)[:, None] * (2 * jnp.pi / G.n_balls)
+        return jnp.sum(d.clearance(G, balls, angles[1], angles[2]))
+
+    g_width, g_depth = jax.grad(total, argnums=(0, 1))(0.3e-3, 3e-6)
+    assert np.isfinite(g_width) and g_width > 0 and np.isfinite(g_depth) and g_depth > 0
+
+
+@pytest.mark.parametrize("kw", [{"duty": 0.0}, {"duty": 1.5}, {"cycle_revolutions": 0.0}, {"n": 0}])
+def test_bad_wander(kw):
+    with pytest.raises(ValueError):
+        bj.BallWander.random(G, **kw)
+
+
+def test_wandering_ball_impacts_come_and_go_in_the_response():
+    # A short simulation: the response to each strike in the load zone (the fixed-axis
+    # defect's, less the healthy bearing's) is there while the wander shows the defect and
+    # gone while it hides it.
+    wander = bj.BallWander.random(G, seed=1, duty=0.5, cycle_revolutions=2.0)
+    kw = {"rpm": 1800.0, "duration": 0.1, "fs": 12_000.0}
+    # A batch of two: depth 0 is the healthy bearing (one compilation for both).
+    healthy, fixed = np.asarray(
+        bj.simulate(bj.BallDefect(0.3e-3, jnp.array([0.0, 3e-6])), **kw).signal
+    )
+    wandering = np.asarray(bj.simulate(bj.BallDefect(0.3e-3, 3e-6, wander=wander), **kw).signal)
+    fixed, wandering = fixed - healthy, wandering - healthy
+    t = jnp.arange(len(healthy)) / kw["fs"]
+    angles = _constant_speed_angles(kw["rpm"], t)
+    visibility = np.asarray(wander.state(wander.slow_phase(*angles))[0])
+    strike = _strikes(kw["rpm"], t)
+    energy = np.array([np.sum(fixed[strike == j] ** 2) for j in range(strike.max())])
+    seen, hidden = [], []
+    for j in np.flatnonzero(energy > 0.01 * energy.max()):
+        ratio = np.sum(wandering[strike == j] ** 2) / energy[j]
+        inside = visibility[strike == j]
+        if inside.min() > 0.95:
+            seen.append(ratio)
+        elif inside.max() < 0.05:
+            hidden.append(ratio)
+    assert seen and hidden
+    assert all(0.7 < r < 1.5 for r in seen), seen
+    assert all(r < 0.05 for r in hidden), hidden
