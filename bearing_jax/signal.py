@@ -28,6 +28,7 @@ import math
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.typing import ArrayLike
 
 Array = jax.Array
@@ -89,6 +90,12 @@ def _safe_log(y: Array) -> Array:
 def _rfft_freqs(n: int, fs: ArrayLike) -> Array:
     """Bin frequencies of `rfft` of `n` samples at `fs` Hz (works with a traced `fs`)."""
     return jnp.arange(n // 2 + 1) * (jnp.asarray(fs) / n)
+
+
+def _frames(x: Array, starts, length: int) -> Array:
+    """The frames `x[..., s : s + length]` for each start `s` of `starts` (static integers),
+    stacked on a new axis before the last: shape (..., len(starts), length)."""
+    return x[..., np.asarray(starts)[:, None] + np.arange(length)[None, :]]
 
 
 def _hann(n: int) -> Array:
@@ -262,9 +269,7 @@ def averaged_squared_envelope_spectrum(
     y = _maybe_bandpass(x, fs, band, None)
     env = _abs2(analytic_signal(y))
     hop = seg // 2
-    starts = jnp.arange(2 * int(n_segments) - 1) * hop
-    idx = starts[:, None] + jnp.arange(seg)[None, :]
-    pieces = env[..., idx]
+    pieces = _frames(env, hop * np.arange(2 * int(n_segments) - 1), seg)
     pieces = pieces - jnp.mean(pieces, axis=-1, keepdims=True)
     w = _hann(seg)
     spec = jnp.fft.rfft(pieces * w, axis=-1) / jnp.sum(w)
@@ -348,8 +353,7 @@ def spectral_kurtosis(
     if not 0 < hop <= nperseg or n < nperseg:
         raise ValueError("need 0 <= noverlap < nperseg <= len(x)")
     n_frames = 1 + (n - nperseg) // hop
-    idx = hop * jnp.arange(n_frames)[:, None] + jnp.arange(nperseg)[None, :]
-    frames = x[..., idx] * _hann(nperseg)
+    frames = _frames(x, hop * np.arange(n_frames), nperseg) * _hann(nperseg)
     p = _abs2(jnp.fft.rfft(frames, axis=-1))
     # Real Gaussian bins (DC, and Nyquist for even frames) have E|X|**4 / (E|X|**2)**2 = 3, not 2.
     gauss = jnp.full(nperseg // 2 + 1, 2.0).at[0].set(3.0)
@@ -467,8 +471,7 @@ def _fast_kurtogram(x: Array, fs: Array, n_levels: int, taper: float) -> Kurtogr
     for nb in rows:
         length = math.ceil(half / nb)
         starts = [(i * half) // nb for i in range(nb)]
-        idx = jnp.asarray(starts)[:, None] + jnp.arange(length)[None, :]
-        p = _abs2(jnp.fft.ifft(spec[idx], axis=-1))
+        p = _abs2(jnp.fft.ifft(_frames(spec, starts, length), axis=-1))
         ratio = _safe_div(jnp.mean(p**2, axis=-1), jnp.mean(p, axis=-1) ** 2)
         kmap.append(jnp.repeat(ratio / w_ratio - 2.0, n_cols // nb))
     kmap = jnp.stack(kmap)

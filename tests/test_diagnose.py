@@ -299,6 +299,18 @@ def test_decoy_windows_clear_of_the_true_speeds():
     assert decoy_scales(0.1, 3).size == 0  # no room at 10 %: no ceiling, never uncertain
 
 
+def test_text_output_says_na_for_a_missing_noise_ceiling(tmp_path, capsys):
+    # At 10 % speed tolerance no decoy speed is left: the ceiling is undefined, which the
+    # text output says in words rather than printing "nan".
+    np.savez(tmp_path / "r.npz", signal=impacts(FREQS["bpfo"], duration=0.5, seed=1), fs=FS)
+    assert (
+        cli(["diagnose", str(tmp_path / "r.npz"), "--rpm", str(RPM), "--rpm-tolerance", "0.1"]) == 0
+    )
+    out = capsys.readouterr().out
+    assert "ceiling     outer n/a, inner n/a, ball n/a dB" in out
+    assert "nan" not in out.lower()
+
+
 def test_calibration_table_counts_uncertain_calls_apart():
     import sys
 

@@ -16,6 +16,7 @@ in `warnings`). A bad file or value exits 2 with `bearing-jax: error: ...`.
 from __future__ import annotations
 
 import argparse
+import math
 from functools import partial
 
 from ..diagnose import METHODS
@@ -117,21 +118,28 @@ def _print_table(file: str, recording, diagnosis) -> None:
     lo, hi = diagnosis.band_hz
     averaged = ", averaged SES" if diagnosis.resolution == "averaged" else ""
     print(f"  band        {lo:.0f}-{hi:.0f} Hz of the {diagnosis.view}{averaged}")
-    evidence = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.evidence_db.items())
-    print(f"  evidence    {evidence} dB (threshold {diagnosis.threshold_db:g} dB)")
-    ceiling = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.noise_ceiling_db.items())
-    print(f"  ceiling     {ceiling} dB (the recording's own noise, at decoy speeds)")
-    if diagnosis.averaged_evidence_db and all(
-        v == v for v in diagnosis.averaged_evidence_db.values()
+    print(
+        f"  evidence    {_levels(diagnosis.evidence_db)} dB "
+        f"(threshold {diagnosis.threshold_db:g} dB)"
+    )
+    print(
+        f"  ceiling     {_levels(diagnosis.noise_ceiling_db)} dB "
+        "(the recording's own noise, at decoy speeds; n/a: no decoy speed at this tolerance)"
+    )
+    if diagnosis.averaged_evidence_db and not any(
+        math.isnan(v) for v in diagnosis.averaged_evidence_db.values()
     ):
-        averaged = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.averaged_evidence_db.items())
         print(
-            f"  averaged    {averaged} dB (SES averaged over segments; ball threshold "
-            f"{diagnosis.averaged_threshold_db:g} dB)"
+            f"  averaged    {_levels(diagnosis.averaged_evidence_db)} dB (SES averaged over "
+            f"segments; ball threshold {diagnosis.averaged_threshold_db:g} dB)"
         )
-        ceiling = ", ".join(f"{f} {e:.1f}" for f, e in diagnosis.averaged_ceiling_db.items())
-        print(f"  avg ceiling {ceiling} dB")
+        print(f"  avg ceiling {_levels(diagnosis.averaged_ceiling_db)} dB")
     print(f"  kurtosis    {diagnosis.kurtosis:.2f} (most impulsive band; 0 for Gaussian noise)")
     print(f"  {'line':<12} {'Hz':>9} {'prominence (dB)':>16}")
     for line in diagnosis.lines:
         print(f"  {line.name:<12} {line.hz:9.2f} {line.prominence_db:16.1f}")
+
+
+def _levels(values: dict) -> str:
+    """ "outer 12.3, inner 4.5, ball n/a": each family's level in dB, "n/a" where undefined."""
+    return ", ".join(f"{f} {'n/a' if math.isnan(v) else f'{v:.1f}'}" for f, v in values.items())
