@@ -22,6 +22,11 @@ healthy case again with its noise 10 dB below that vibration's own power (`OWN_S
 whose sensor resolves a healthy bearing's BPFO lines, which must not read as an outer-race
 fault. Its rows say "own" in the column "noise of".
 
+A third group holds every ball-fault case again with a ball that comes and goes
+(`bj.BallWander`: its defect meets the races a fraction `WANDER_DUTY` of the time, changing
+over 4-32 cage revolutions, and its spin phase drifts by `WANDER_PHASE_RMS`), as a real ball's
+wandering spin axis makes it (docs/model.md); its rows say "come and go" in the column "fault".
+
 A ball fault read off the averaged squared envelope spectrum (`Diagnosis.resolution`
 "averaged": the SES averaged over segments, where smeared 2 BSF lines stand out) says so in the
 column "called"; the CWRU table gives each family's evidence and noise ceiling in both spectra.
@@ -34,6 +39,7 @@ calibration.
     .venv/bin/python identify/diagnosis_rigs.py --quick --out /tmp/dr      # 8, a smoke test
     .venv/bin/python identify/diagnosis_rigs.py --cases 96 --out /tmp/dr   # the first 96
     .venv/bin/python identify/diagnosis_rigs.py --recordings /tmp/rec --out /tmp/dr
+    .venv/bin/python identify/diagnosis_rigs.py --group wander --out /tmp/dr   # wandering balls
 
 (`--recordings` keeps the simulated recordings, most of the study's time, for later runs.)
 
@@ -70,6 +76,13 @@ CONFIDENCE_BINS = (0.0, 0.5, 0.7, 0.9, 1.0)
 CWRU_DIR = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "cwru"
 REFERENCE_FAULT = "outer"  # the fault whose power sets a healthy recording's noise
 OWN_SNR_DB = 10.0  # the second group: healthy recordings 10 dB over their own vibration
+# The third group: a wandering ball (`bj.BallWander`). Half the time on the track, and a spin
+# phase drift of 1 rad rms, which spreads 2BSF over about a quarter of the cage rate (a few bins
+# of a 2 s record): illustrative values for the smearing that Smith & Randall (2015) describe
+# on the CWRU ball faults, not measured ones.
+WANDER_DUTY = 0.5
+WANDER_PHASE_RMS = 1.0
+WANDER = "come and go"  # the third group's label
 
 
 def draw_cases(n: int, seed: int) -> list[dict]:
@@ -103,13 +116,27 @@ def own_noise_cases(cases: list[dict]) -> list[dict]:
     return [{**c, "snr_db": OWN_SNR_DB, "noise_of": "own"} for c in cases if c["fault"] == "none"]
 
 
+def wander_cases(cases: list[dict]) -> list[dict]:
+    """The third group: every ball-fault case of `cases`, its ball wandering."""
+    return [{**c, "wander": True} for c in cases if c["fault"] == "ball"]
+
+
+def _defect(case: dict, fault: str) -> bj.AbstractDefect:
+    if fault == "ball" and case.get("wander"):
+        wander = bj.BallWander.random(
+            case["bearing"], seed=case["seed"], duty=WANDER_DUTY, phase_rms=WANDER_PHASE_RMS
+        )
+        return bj.BallDefect(case["width"], case["depth"], wander=wander)
+    return make_defect(fault, case["width"], case["depth"])
+
+
 def _clean(case: dict, fault: str) -> np.ndarray:
     params = bj.ModelParameters(
         resonator=bj.Resonator(frequency_hz=case["resonator_hz"]),
         slip=bj.Slip.random(SLIP_RMS, seed=case["seed"]),
     )
     sim = bj.simulate(
-        make_defect(fault, case["width"], case["depth"]),
+        _defect(case, fault),
         rpm=case["rpm"],
         duration=DURATION_S,
         fs=case["fs"],
@@ -136,7 +163,8 @@ def cached_recording(case: dict, folder: Path | None) -> np.ndarray:
     seed) where one is given, and read back from there on a later run."""
     if folder is None:
         return recording(case)
-    path = folder / f"case{case['case']}_{case['noise_of']}_{case['seed']}.npy"
+    kind = "_wander" if case.get("wander") else ""
+    path = folder / f"case{case['case']}_{case['noise_of']}{kind}_{case['seed']}.npy"
     if path.is_file():
         return np.load(path)
     x = recording(case)
@@ -234,10 +262,11 @@ def _summary(results: list[dict], faults) -> list[str]:
     groups = [(f, None) for f in faults]
     if any(r.get("noise_of") == "own" for r in results):
         groups = [(f, n) for f in faults for n in (("outer", "own") if f == "none" else (None,))]
-    for fault, noise in groups:
-        mine = [r for r in results if r["fault"] == fault]
-        mine = [r for r in mine if noise is None or r.get("noise_of") == noise]
-        label = fault if noise is None else f"{fault} (noise of {noise})"
+    if any(r.get("wander") for r in results):
+        groups = [(f, n) for f, n in groups if f != "ball"] + [("ball", "fixed"), ("ball", WANDER)]
+    for fault, group in groups:
+        mine = [r for r in results if r["fault"] == fault and _in_group(r, group)]
+        label = _group_label(fault, group)
         unsure = sum(r["called"] == UNCERTAIN for r in mine)
         lines.append(f"| {label} | {len(mine)} | {sum(r['right'] for r in mine)} | {unsure} |")
     lines += [
@@ -264,6 +293,28 @@ def _summary(results: list[dict], faults) -> list[str]:
         "",
         f"{right} of {len(results)} named right; {wrong} wrong call(s) above confidence 0.5.",
     ]
+
+
+def _in_group(r: dict, group: str | None) -> bool:
+    if group is None:
+        return True
+    if group in ("fixed", WANDER):
+        return bool(r.get("wander")) == (group == WANDER)
+    return r.get("noise_of") == group
+
+
+def _group_label(fault: str, group: str | None) -> str:
+    if group is None:
+        return fault
+    if group == "fixed":
+        return f"{fault} (fixed axis)"
+    if group == WANDER:
+        return f"{fault} ({WANDER})"
+    return f"{fault} (noise of {group})"
+
+
+def _fault_label(r: dict) -> str:
+    return f"ball ({WANDER})" if r.get("wander") else r["fault"]
 
 
 def _right(r: dict) -> str:
@@ -318,7 +369,7 @@ def markdown(results: list[dict], info: dict, cwru: list[dict] | None = None) ->
             f"{r['resonator_hz'] / 1e3:.1f}",
             f"{r['snr_db']:g}",
             r.get("noise_of", REFERENCE_FAULT) if r["fault"] == "none" else "",
-            r["fault"],
+            _fault_label(r),
             _called(r),
             f"{r['confidence']:.2f}",
             _right(r),
@@ -345,21 +396,32 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="folder keeping the simulated recordings, read back on a later run",
     )
+    p.add_argument(
+        "--group",
+        choices=("all", "wander"),
+        default="all",
+        help="every group (default), or only the wandering balls (no CWRU records)",
+    )
     args = p.parse_args(argv)
     n = args.cases or (8 if args.quick else 48)
     info = _study.machine()
     results = []
     cases = draw_cases(n, args.seed)
-    for case in cases + own_noise_cases(cases):
+    group = cases + own_noise_cases(cases) + wander_cases(cases)
+    if args.group == "wander":
+        group = wander_cases(cases)
+    for case in group:
         result = run_case(case, args.recordings)
         results.append(result)
         _study.log(
-            f"case {case['case']}/{n}: {case['bearing']} {case['fault']} at {case['rpm']:.0f} rpm,"
+            f"case {case['case']}/{n}: {case['bearing']} {_fault_label(case)} at"
+            f" {case['rpm']:.0f} rpm,"
             f" {case['fs'] / 1e3:.1f} kHz, {case['snr_db']:g} dB of {case['noise_of']}"
             f" -> {result['called']}"
             f" ({result['confidence']:.2f}) in {result['seconds']:.1f} s"
         )
-    cwru = run_cwru(args.data) if args.data.is_dir() and not args.quick else []
+    read_cwru = args.data.is_dir() and not args.quick and args.group == "all"
+    cwru = run_cwru(args.data) if read_cwru else []
     payload = {"machine": info, "cases": results, "cwru": cwru}
     _study.write(args, "diagnosis_rigs", markdown(results, info, cwru), payload)
     return 0
