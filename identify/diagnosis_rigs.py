@@ -116,15 +116,19 @@ def own_noise_cases(cases: list[dict]) -> list[dict]:
     return [{**c, "snr_db": OWN_SNR_DB, "noise_of": "own"} for c in cases if c["fault"] == "none"]
 
 
-def wander_cases(cases: list[dict]) -> list[dict]:
-    """The third group: every ball-fault case of `cases`, its ball wandering."""
-    return [{**c, "wander": True} for c in cases if c["fault"] == "ball"]
+def wander_cases(cases: list[dict], phase_rms: float = WANDER_PHASE_RMS) -> list[dict]:
+    """The third group: every ball-fault case of `cases`, its ball wandering with a spin-phase
+    drift of `phase_rms` rad."""
+    return [
+        {**c, "wander": True, "wander_phase_rms": phase_rms} for c in cases if c["fault"] == "ball"
+    ]
 
 
 def _defect(case: dict, fault: str) -> bj.AbstractDefect:
     if fault == "ball" and case.get("wander"):
+        phase_rms = case.get("wander_phase_rms", WANDER_PHASE_RMS)
         wander = bj.BallWander.random(
-            case["bearing"], seed=case["seed"], duty=WANDER_DUTY, phase_rms=WANDER_PHASE_RMS
+            case["bearing"], seed=case["seed"], duty=WANDER_DUTY, phase_rms=phase_rms
         )
         return bj.BallDefect(case["width"], case["depth"], wander=wander)
     return make_defect(fault, case["width"], case["depth"])
@@ -163,7 +167,10 @@ def cached_recording(case: dict, folder: Path | None) -> np.ndarray:
     seed) where one is given, and read back from there on a later run."""
     if folder is None:
         return recording(case)
-    kind = "_wander" if case.get("wander") else ""
+    kind = ""
+    if case.get("wander"):
+        phase_rms = case.get("wander_phase_rms", WANDER_PHASE_RMS)
+        kind = "_wander" if phase_rms == WANDER_PHASE_RMS else f"_wander{phase_rms:g}"
     path = folder / f"case{case['case']}_{case['noise_of']}{kind}_{case['seed']}.npy"
     if path.is_file():
         return np.load(path)
@@ -402,14 +409,20 @@ def main(argv: list[str] | None = None) -> int:
         default="all",
         help="every group (default), or only the wandering balls (no CWRU records)",
     )
+    p.add_argument(
+        "--wander-phase-rms",
+        type=float,
+        default=WANDER_PHASE_RMS,
+        metavar="RAD",
+        help=f"spin-phase drift of the wandering balls (default {WANDER_PHASE_RMS:g} rad)",
+    )
     args = p.parse_args(argv)
     n = args.cases or (8 if args.quick else 48)
     info = _study.machine()
     results = []
     cases = draw_cases(n, args.seed)
-    group = cases + own_noise_cases(cases) + wander_cases(cases)
-    if args.group == "wander":
-        group = wander_cases(cases)
+    wandering = wander_cases(cases, args.wander_phase_rms)
+    group = wandering if args.group == "wander" else cases + own_noise_cases(cases) + wandering
     for case in group:
         result = run_case(case, args.recordings)
         results.append(result)
