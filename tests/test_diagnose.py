@@ -702,3 +702,20 @@ def test_diagnosis_reads_as_lines_words_and_json():
         "hz": 128.9,
         "prominence_db": 12.0,
     }
+
+
+def test_a_ball_that_comes_and_goes_is_never_a_confident_wrong_call():
+    # A simulated ball fault whose impacts come and go and whose spin rate drifts (1 s, a
+    # 3.5 kHz resonator, 1 % cage slip, noise as strong as the signal): its smeared lines
+    # may escape the diagnosis, but it is then an unsure "none" (the recording is
+    # impulsive), never a race fault.
+    params = bj.ModelParameters(resonator=bj.Resonator(3500.0), slip=bj.Slip.random(0.01, seed=3))
+    wander = bj.BallWander.random("6205", seed=3, cycle_revolutions=8.0, phase_rms=1.0)
+    defect = bj.BallDefect(0.4e-3, 4e-6, wander=wander)
+    x = np.asarray(bj.simulate(defect, rpm=1800.0, duration=1.0, fs=FS, params=params).signal)
+    x = np.asarray(bj.add_sensor_noise(x, rms=float(np.std(x)), seed=1))
+    d = diagnose(x, FS, 1800.0)
+    assert d.fault in ("ball", "none", UNCERTAIN), d.evidence_db
+    assert d.kurtosis > 1.0
+    if d.fault != "ball":
+        assert d.confidence < 0.5
