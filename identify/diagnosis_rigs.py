@@ -403,12 +403,8 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="folder keeping the simulated recordings, read back on a later run",
     )
-    p.add_argument(
-        "--group",
-        choices=("all", "wander"),
-        default="all",
-        help="every group (default), or only the wandering balls (no CWRU records)",
-    )
+    only = "every group (default), or only the wandering balls (no CWRU records)"
+    p.add_argument("--group", choices=("all", "wander"), default="all", help=only)
     p.add_argument(
         "--wander-phase-rms",
         type=float,
