@@ -337,6 +337,29 @@ def test_calibration_table_counts_uncertain_calls_apart():
     assert "1 wrong call(s) above confidence 0.5" in text  # "uncertain" is never a wrong call
 
 
+def test_study_holds_the_ball_faults_again_with_a_wandering_ball():
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "identify"))
+    import diagnosis_rigs as study
+
+    cases = study.draw_cases(8, 0)
+    wandering = study.wander_cases(cases)
+    assert [c["case"] for c in wandering] == [c["case"] for c in cases if c["fault"] == "ball"]
+    defect = study._defect(wandering[0], "ball")
+    assert isinstance(defect.wander, bj.BallWander)
+    assert study._defect(cases[3], "ball").wander is None  # the fixed-axis ball of the draw
+    results = [
+        {"fault": "ball", "called": "ball", "confidence": 0.9, "right": True, "candidates": []},
+        {"fault": "ball", "called": "none", "confidence": 0.1, "right": False, "candidates": [],
+         "wander": True},
+    ]  # fmt: skip
+    results = [{**r, "in_candidates": False} for r in results]
+    text = "\n".join(study._summary(results, study.FAULTS))
+    assert "| ball (fixed axis) | 1 | 1 | 0 |" in text
+    assert "| ball (come and go) | 1 | 0 | 0 |" in text
+
+
 def test_scale_free_and_json_form():
     x = impacts(FREQS["bpfo"], duration=2.0)
     a, b = diagnose(x, FS, RPM), diagnose(1e3 * x, FS, RPM)
