@@ -299,6 +299,18 @@ def test_decoy_windows_clear_of_the_true_speeds():
     assert decoy_scales(0.1, 3).size == 0  # no room at 10 %: no ceiling, never uncertain
 
 
+def test_text_output_says_na_for_a_missing_noise_ceiling(tmp_path, capsys):
+    # At 10 % speed tolerance no decoy speed is left: the ceiling is undefined, which the
+    # text output says in words rather than printing "nan".
+    np.savez(tmp_path / "r.npz", signal=impacts(FREQS["bpfo"], duration=0.5, seed=1), fs=FS)
+    assert (
+        cli(["diagnose", str(tmp_path / "r.npz"), "--rpm", str(RPM), "--rpm-tolerance", "0.1"]) == 0
+    )
+    out = capsys.readouterr().out
+    assert "ceiling     outer n/a, inner n/a, ball n/a dB" in out
+    assert "nan" not in out.lower()
+
+
 def test_calibration_table_counts_uncertain_calls_apart():
     import sys
 
@@ -323,6 +335,29 @@ def test_calibration_table_counts_uncertain_calls_apart():
     assert study.uncertain_summary(results) == {"calls": 2, "in_candidates": 1, "healthy": 1}
     text = "\n".join(study._summary(results, study.FAULTS))
     assert "1 wrong call(s) above confidence 0.5" in text  # "uncertain" is never a wrong call
+
+
+def test_study_holds_the_ball_faults_again_with_a_wandering_ball():
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "identify"))
+    import diagnosis_rigs as study
+
+    cases = study.draw_cases(8, 0)
+    wandering = study.wander_cases(cases)
+    assert [c["case"] for c in wandering] == [c["case"] for c in cases if c["fault"] == "ball"]
+    defect = study._defect(wandering[0], "ball")
+    assert isinstance(defect.wander, bj.BallWander)
+    assert study._defect(cases[3], "ball").wander is None  # the fixed-axis ball of the draw
+    results = [
+        {"fault": "ball", "called": "ball", "confidence": 0.9, "right": True, "candidates": []},
+        {"fault": "ball", "called": "none", "confidence": 0.1, "right": False, "candidates": [],
+         "wander": True},
+    ]  # fmt: skip
+    results = [{**r, "in_candidates": False} for r in results]
+    text = "\n".join(study._summary(results, study.FAULTS))
+    assert "| ball (fixed axis) | 1 | 1 | 0 |" in text
+    assert "| ball (come and go) | 1 | 0 | 0 |" in text
 
 
 def test_scale_free_and_json_form():
@@ -690,3 +725,20 @@ def test_diagnosis_reads_as_lines_words_and_json():
         "hz": 128.9,
         "prominence_db": 12.0,
     }
+
+
+def test_a_ball_that_comes_and_goes_is_never_a_confident_wrong_call():
+    # A simulated ball fault whose impacts come and go and whose spin rate drifts (1 s, a
+    # 3.5 kHz resonator, 1 % cage slip, noise as strong as the signal): its smeared lines
+    # may escape the diagnosis, but it is then an unsure "none" (the recording is
+    # impulsive), never a race fault.
+    params = bj.ModelParameters(resonator=bj.Resonator(3500.0), slip=bj.Slip.random(0.01, seed=3))
+    wander = bj.BallWander.random("6205", seed=3, cycle_revolutions=8.0, phase_rms=1.0)
+    defect = bj.BallDefect(0.4e-3, 4e-6, wander=wander)
+    x = np.asarray(bj.simulate(defect, rpm=1800.0, duration=1.0, fs=FS, params=params).signal)
+    x = np.asarray(bj.add_sensor_noise(x, rms=float(np.std(x)), seed=1))
+    d = diagnose(x, FS, 1800.0)
+    assert d.fault in ("ball", "none", UNCERTAIN), d.evidence_db
+    assert d.kurtosis > 1.0
+    if d.fault != "ball":
+        assert d.confidence < 0.5
