@@ -40,6 +40,7 @@ import sys
 import time
 from pathlib import Path
 
+import equinox as eqx
 import numpy as np
 from _study import log, machine, machine_line, parser, table, write  # sibling module
 
@@ -72,6 +73,7 @@ CONFIGS = {
     "ball+res": FitModel(profile="ball", params=CWRU_RESONATOR),
     "ball+res+interval": FitModel.cwru(),
     "ball+path+interval": FitModel.rig(),
+    "ball+res+interval+jitter": eqx.tree_at(lambda m: m.jitter, FitModel.cwru(), True),
 }
 PRINCIPLED = "ball+res"
 GROUPS = ("bands", "raw_lines", "envelope_lines")
@@ -159,6 +161,7 @@ def fit_record(record: int, config: str, options: IdentifyOptions, data_dir: Pat
             fault=entry.fault,
             bearing_name="6205",
             params=model.params,
+            bounds=model.bounds("6205", entry.fault),
             options=opts,
             progress=progress,
         )
@@ -187,6 +190,7 @@ def fit_record(record: int, config: str, options: IdentifyOptions, data_dir: Pat
         seconds=fit.seconds,
         gain=fit.gain,
         loss_by_group=split,
+        jitter_us=fit.jitter * 1e6,
         history=[float(v) for v in fit.history],
     )
     log(

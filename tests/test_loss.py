@@ -1,12 +1,29 @@
 """The loss's closed-form gains (`bearing_jax.identify.loss`) and the coherent fraction of a
-recording's harmonics (`bearing_jax.identify.features.coherent_fraction`)."""
+recording's harmonics (`bearing_jax.identify.features.coherent_fraction`), and the line features
+of impacts whose timing jitters (`features.jittered`)."""
 
+import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from bearing_jax.identify import LossWeights, residuals
-from bearing_jax.identify.features import Features, coherent_fraction
+import bearing_jax as bj
+from bearing_jax.identify import Bounds, FitModel, IdentifyOptions, LossWeights, residuals
+from bearing_jax.identify.features import (
+    Features,
+    FeatureSpec,
+    coherent_fraction,
+    jittered,
+    line_frequencies,
+    recording_features,
+)
+from bearing_jax.identify.parameters import (
+    JITTER_START,
+    _from_box,
+    to_physical,
+    to_unconstrained,
+)
+from bearing_jax.identify.problem import Evaluator
 
 FS = 12_000.0
 
@@ -90,3 +107,54 @@ def test_coherent_fraction_of_a_periodic_and_of_a_jittered_impulse_train():
 def test_coherent_fraction_needs_resolved_harmonics():
     with pytest.raises(ValueError, match="harmonics"):
         coherent_fraction(np.zeros(1200), FS, 107.3, 1200, 60)
+
+
+def test_jittered_features_read_as_a_jittered_impulse_train():
+    # Impacts at the 6205's BPFO with Gaussian timing jitter: their raw and envelope lines
+    # are the periodic train's, scaled as `jittered` says (the jittered part spreads into the
+    # continuum, which the bands keep).
+    geometry, rpm, jitter = bj.bearing("6205"), 1750.0, 40e-6
+    f0 = float(bj.OuterRaceDefect.fault_frequency(geometry, rpm))
+    spec = FeatureSpec(fault="outer", n_raw_lines=24, n_envelope_lines=5)
+
+    read_jitted = eqx.filter_jit(recording_features)
+
+    def read(x):
+        return read_jitted(jnp.asarray(x), FS, jnp.asarray(rpm), geometry, spec, 2400, False)
+
+    periodic = read(_impulse_train(f0, 2.0, 0.0, 0))
+    measured = read(_impulse_train(f0, 2.0, jitter, 1))
+    predicted = jittered(periodic, jitter, *line_frequencies(spec, geometry, rpm))
+    raw = np.asarray(measured.raw_lines / predicted.raw_lines)
+    env = np.asarray(measured.envelope_lines / predicted.envelope_lines)
+    # Without the jitter's factor the 24th raw line would read 0.67 of the periodic one; the
+    # jittered part's share of the floor under the highest lines leaves them a few % above.
+    np.testing.assert_allclose(raw, 1.0, atol=0.08)
+    np.testing.assert_allclose(env, 1.0, atol=0.03)
+    np.testing.assert_allclose(predicted.bands, periodic.bands)
+    none = jittered(periodic, 0.0, *line_frequencies(spec, geometry, rpm))
+    np.testing.assert_allclose(none.raw_lines, periodic.raw_lines)
+
+
+def test_fitted_jitter_takes_up_a_slipping_bearings_smeared_lines():
+    # The model's own recording with 1.5 % rms cage slip, 0.6 s: read at the truth with the
+    # impacts' timing jitter at its box's floor (0.1 us: the slip-free model) the loss is far
+    # above a fit's; with the jitter at tens of us it falls several times.
+    rpm, width, depth = 1750.0, 0.5e-3, 3e-6
+    params = bj.ModelParameters(slip=bj.Slip.random(0.015, seed=1))
+    defect = bj.OuterRaceDefect(width=width, depth=depth)
+    sim = bj.simulate(defect, rpm=rpm, duration=0.6, fs=FS, params=params, step_deg=0.08)
+    bounds = FitModel(jitter=True).bounds("6205", "outer")
+    assert bounds.n_params == Bounds.for_bearing("6205", "outer").n_params + 1
+    options = IdentifyOptions(coherent_raw_lines=False, step_deg=0.08)
+    evaluator = Evaluator.create(
+        np.asarray(sim.signal), FS, rpm, "outer", "6205", None, bounds, LossWeights(), options,
+        None,
+    )  # fmt: skip
+    truth = np.asarray(to_unconstrained(width, depth, bounds))
+    assert float(to_physical(jnp.asarray(truth), bounds, rpm).jitter) == pytest.approx(JITTER_START)
+    rows = np.stack([truth, truth])
+    rows[0, 2] = -30.0
+    rows[1, 2] = _from_box(jnp.asarray(80e-6), *bounds.jitter)
+    slip_free, jitter = evaluator.start_losses(rows)
+    assert jitter < slip_free / 3

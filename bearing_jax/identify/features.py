@@ -480,3 +480,44 @@ def coherent_fraction(x: ArrayLike, fs: float, f0_hz: float, segment: int, n: in
     line = cumulative[centre + 2] - cumulative[centre - 1]
     interval = cumulative[hi] - cumulative[lo]
     return line / jnp.maximum(interval, jnp.finfo(power.dtype).tiny)
+
+
+def line_frequencies(spec: FeatureSpec, geometry: BearingGeometry, rpm: ArrayLike) -> tuple:
+    """The frequencies (Hz) of the line features `features` reads at `rpm`: the raw lines'
+    (k f0, the blended ones left out) and the envelope lines' (k f0, then for the inner race
+    k f0 -+ fr for each harmonic whose sidebands are read), in the features' order."""
+    kind = defect_type(spec.fault)
+    f0 = kind.fault_frequency(geometry, rpm)
+    k = np.setdiff1d(np.arange(1, spec.n_raw_lines + 1), np.asarray(spec.blended_raw_lines))
+    raw = jnp.asarray(k, jnp.result_type(f0)) * f0
+    envelope = [jnp.arange(1, spec.n_envelope_lines + 1) * f0]
+    side_hz = kind.sideband_frequency(geometry, rpm)
+    if side_hz is not None:
+        for h in range(1, spec.n_sideband_harmonics + 1):
+            envelope.append(jnp.stack([h * f0 - side_hz, h * f0 + side_hz]))
+    return raw, jnp.concatenate(envelope)
+
+
+def jittered(f: Features, jitter_s: ArrayLike, raw_hz: Array, envelope_hz: Array) -> Features:
+    """Features `f` of perfectly periodic impacts as they read when each impact's time
+    jitters by a Gaussian of rms `jitter_s` (s) within the window: the slip of a real
+    bearing, whose cage speed wanders by about 1-2 %.
+
+    A line at frequency f keeps the coherent part of the jittered impact train, its amplitude
+    times the characteristic function exp(-(2 pi f jitter_s)^2 / 2); the rest spreads into the
+    continuum around it, which the bands (power means) keep. So a raw line (a power) is
+    scaled by exp(-(2 pi f jitter_s)^2) and an envelope line (an amplitude of the squared
+    envelope) by exp(-(2 pi f jitter_s)^2 / 2); the bands are unchanged. Measured on the
+    model with `Slip` of 1 % rms (an outer-race 0.5 mm defect, 1750 rpm, 12 kHz, 0.2 s
+    windows): one jitter of 54 us fits the windows' raw lines 1-9 and envelope lines 1-5 to
+    within 1 % (docs/identification.md, "The model fitted").
+    """
+    phase = (2.0 * jnp.pi * jitter_s) ** 2
+    return eqx.tree_at(
+        lambda g: (g.raw_lines, g.envelope_lines),
+        f,
+        (
+            f.raw_lines * jnp.exp(-phase * raw_hz**2),
+            f.envelope_lines * jnp.exp(-0.5 * phase * envelope_hz**2),
+        ),
+    )

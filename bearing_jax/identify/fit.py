@@ -187,6 +187,7 @@ def result(
         width_std=std[0],
         depth_std=std[1],
         rpm=float(p.rpm),
+        jitter=float(p.jitter),
         loss=history[-1] if loss is None else loss,
         history=np.asarray(history),
         converged=bool(converged and np.isfinite(history[-1])),

@@ -10,15 +10,18 @@ where the sample rate resolves it (`IdentifyOptions.interval_prior`) (docs/ident
 `FitModel.cwru()` is the rig model of one laboratory, the CWRU drive end: its fault resonance
 as a housing resonator inside the ODE, which sizes the CWRU records better than the fitted path
 does (measured, docs/identification.md); `bearing-jax identify` fits a CWRU catalog record with
-it.
+it. Any of them may fit the impacts' timing jitter too (`FitModel(jitter=True)`: the slip of a
+real bearing, `features.jittered`), in the box `bounds()` gives.
 """
 
 from __future__ import annotations
 
 import equinox as eqx
 
+from ..geometry import BearingGeometry
 from ..model import ModelParameters, Resonator
 from .options import IdentifyOptions
+from .parameters import Bounds
 from .transfer_path import TransferPathFit
 
 # The rig model's transfer path: one mode (the dominant structural resonance in the band the
@@ -41,12 +44,14 @@ class FitModel(eqx.Module):
         params: the simulator's parameters; None: `ModelParameters()` (no resonator).
         interval_prior: see `IdentifyOptions.interval_prior`.
         path: see `IdentifyOptions.transfer_path`.
+        jitter: fit the impacts' rms timing jitter with the defect (`Bounds.jitter`).
     """
 
     profile: str = "flat"
     params: ModelParameters | None = None
     interval_prior: bool = False
     path: TransferPathFit | None = None
+    jitter: bool = False
 
     @classmethod
     def simulator(cls) -> FitModel:
@@ -73,6 +78,13 @@ class FitModel(eqx.Module):
     def resonator(self) -> Resonator | None:
         return None if self.params is None else self.params.resonator
 
+    def bounds(
+        self, geometry: BearingGeometry | str, fault: str, *, rpm_tolerance: float = 0.0
+    ) -> Bounds:
+        """The search box `identify(bounds=...)` takes for this model (`Bounds.for_bearing`,
+        with the jitter's box where the model fits it)."""
+        return Bounds.for_bearing(geometry, fault, rpm_tolerance=rpm_tolerance, jitter=self.jitter)
+
     def options(self, **settings) -> IdentifyOptions:
         """`IdentifyOptions(**settings)` with this model's profile, interval prior and transfer
         path (any of them in `settings` overrides the model's)."""
@@ -97,6 +109,8 @@ class FitModel(eqx.Module):
             parts.append("no transfer path")
         if self.interval_prior:
             parts.append("entry-exit interval prior")
+        if self.jitter:
+            parts.append("impact timing jitter fitted")
         return ", ".join(parts)
 
 

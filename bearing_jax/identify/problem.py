@@ -31,7 +31,15 @@ from ..devices import shard_over_devices
 from ..geometry import BearingGeometry, bearing
 from ..model import ModelParameters
 from ..simulate import simulate, solver_step
-from .features import FITTED_FAULTS, Features, FeatureSpec, features, recording_features
+from .features import (
+    FITTED_FAULTS,
+    Features,
+    FeatureSpec,
+    features,
+    jittered,
+    line_frequencies,
+    recording_features,
+)
 from .interval import entry_exit_interval
 from .loss import LossWeights, Residuals, expected_features, residuals
 from .options import FIT_STEP_DEG, IdentifyOptions
@@ -120,7 +128,7 @@ class Problem(eqx.Module):
     ) -> tuple[Array, Residuals]:
         """The residual vector at u with features `simulated` (the feature residuals, errors
         taken at `reference`, then the interval prior's) and the feature fit."""
-        out = residuals(recorded, simulated, self.weights, reference)
+        out = residuals(recorded, self.jittered(u, simulated), self.weights, reference)
         width = to_physical(u, self.bounds, self.rpm).width
         known = jnp.isfinite(self.interval_width)
         prior = jnp.where(
@@ -128,25 +136,31 @@ class Problem(eqx.Module):
         )
         return jnp.concatenate([out.residuals, prior[None]]), out
 
+    def jittered(self, u: Array, simulated: Features) -> Features:
+        """The simulated features with the impacts' timing jitter at u, where it is fitted
+        (`Bounds.jitter`, `features.jittered`)."""
+        if self.bounds.jitter is None:
+            return simulated
+        p = to_physical(u, self.bounds, self.rpm)
+        raw_hz, envelope_hz = line_frequencies(self.spec, self.geometry, p.rpm)
+        return jittered(simulated, p.jitter, raw_hz, envelope_hz)
+
     def simulated_features(self, u: Array) -> Features:
         if self.has_path:
             return self.sensor_features(u, self.housing_signal(u))
-        p = to_physical(u, self.bounds, self.rpm)
-        defect = defect_type(self.fault)(width=p.width, depth=p.depth, profile=self.profile)
-        model = dict(bearing_name=self.geometry, params=self.params)
-        timing = dict(duration=self.n_samples / self.fs, fs=self.fs, settle=self.settle)
         # u maps into the search box, so the traced width, depth and speed are in range.
-        solver = dict(step_deg=self.step_deg, step_rpm=self.step_rpm, throw=False, checks=False)
-        sim = simulate(defect, rpm=p.rpm, **model, **timing, **solver)
-        return features(sim.signal[: self.n_samples], self.fs, p.rpm, self.geometry, self.spec)
+        rpm = to_physical(u, self.bounds, self.rpm).rpm
+        return features(self.housing_signal(u), self.fs, rpm, self.geometry, self.spec)
 
-    def housing_signal(self, u: Array) -> Array:
-        """The simulated housing acceleration at u from rest, settling time included (the
-        path filters it from rest, `sensor_features`)."""
+    def housing_signal(self, u: Array, n_samples: int | None = None) -> Array:
+        """The simulated housing acceleration at u, `n_samples` long (default: the window's):
+        with a path from rest, settling time included (the path filters it from rest,
+        `sensor_features`); without one after the settling time."""
         p = to_physical(u, self.bounds, self.rpm)
         defect = defect_type(self.fault)(width=p.width, depth=p.depth, profile=self.profile)
-        n = self.n_settle + self.n_samples
-        timing = dict(duration=n / self.fs, fs=self.fs, settle=0.0)
+        n = self.n_settle + (self.n_samples if n_samples is None else n_samples)
+        settle = 0.0 if self.has_path else self.settle
+        timing = dict(duration=n / self.fs, fs=self.fs, settle=settle)
         solver = dict(step_deg=self.step_deg, step_rpm=self.step_rpm, throw=False, checks=False)
         model = dict(bearing_name=self.geometry, params=self.params)
         return simulate(defect, rpm=p.rpm, **model, **timing, **solver).signal[:n]
@@ -228,6 +242,7 @@ def evaluate(
     direct = jax.jacfwd(lambda v: problem.residuals(v, sim, recorded, reference)[0])(u)
     _, along = jax.linearize(lambda f: problem.residuals(u, f, recorded, reference)[0], sim)
     through = jax.vmap(along, in_axes=-1, out_axes=-1)(simulation.jacobian)
+    sim = problem.jittered(u, sim)
     return Evaluation(direct + through, r, out.gain, out.noise, sim, out.envelope_gain)
 
 

@@ -38,6 +38,7 @@ class Identification(eqx.Module):
         laplace_std: (width, depth) Laplace std (m), from the curvature at the optimum alone.
         std_parts: the (width, depth) std (m) of each method computed, by name ("laplace",
             "bootstrap", "profile"); the reported one is the largest.
+        jitter: the impacts' rms timing jitter (s) where it is fitted (`Bounds.jitter`), else 0.
     """
 
     width: float
@@ -60,6 +61,7 @@ class Identification(eqx.Module):
     laplace_std: tuple[float, float] = (math.nan, math.nan)
     std_method: str = "laplace"
     std_parts: dict = eqx.field(default_factory=dict)
+    jitter: float = 0.0
 
     def warnings(self) -> list[str]:
         """What a user should know before trusting the numbers (empty when nothing)."""
@@ -112,6 +114,7 @@ class Identification(eqx.Module):
             "iterations": self.iterations,
             "seconds": self.seconds,
             **({} if self.path is None else {"transfer_path": _path_dict(self.path)}),
+            **({"jitter_us": self.jitter * 1e6} if self.jitter > 0 else {}),
         }
 
 

@@ -31,9 +31,7 @@ import math
 import equinox as eqx
 import numpy as np
 
-from ..defects import defect_type
-from ..simulate import simulate
-from .parameters import Bounds, to_physical
+from .parameters import Bounds
 from .transfer_path import apply_path
 
 # J^T J's eigen-directions with an eigenvalue below this fraction of the largest carry no
@@ -148,24 +146,10 @@ def model_recording(u, problem, n_samples: int):
     """The model's sensor signal at u, `n_samples` long (the recording's length rather than
     the fit's window): the defect simulated after the settling time, through the path at u
     where the problem has one (filtered from rest, the settling time dropped)."""
-    p = to_physical(u, problem.bounds, problem.rpm)
-    defect = defect_type(problem.fault)(width=p.width, depth=p.depth, profile=problem.profile)
-    settle = problem.n_settle if problem.has_path else 0
-    n = settle + n_samples
-    solver = dict(step_deg=problem.step_deg, step_rpm=problem.step_rpm, throw=False, checks=False)
-    sim = simulate(
-        defect,
-        rpm=p.rpm,
-        bearing_name=problem.geometry,
-        params=problem.params,
-        duration=n / problem.fs,
-        fs=problem.fs,
-        settle=0.0 if problem.has_path else problem.settle,
-        **solver,
-    ).signal[:n]
-    if problem.has_path:
-        sim = apply_path(sim, problem.fs, problem.path(u))
-    return sim[settle:]
+    sim = problem.housing_signal(u, n_samples)
+    if not problem.has_path:
+        return sim
+    return apply_path(sim, problem.fs, problem.path(u))[problem.n_settle :]
 
 
 def noise_draws(clean, gain, noise_psd, fs: float, draws: int, seed: int) -> np.ndarray:
