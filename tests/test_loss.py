@@ -18,6 +18,7 @@ from bearing_jax.identify.features import (
     recording_features,
 )
 from bearing_jax.identify.parameters import (
+    JITTER_BOUNDS,
     JITTER_START,
     _from_box,
     to_physical,
@@ -158,3 +159,14 @@ def test_fitted_jitter_takes_up_a_slipping_bearings_smeared_lines():
     rows[1, 2] = _from_box(jnp.asarray(80e-6), *bounds.jitter)
     slip_free, jitter = evaluator.start_losses(rows)
     assert jitter < slip_free / 3
+
+
+def test_jitter_model_fits_the_jitter_from_windowed_raw_lines():
+    model = FitModel(jitter=True)
+    assert model.bounds("6205", "inner").jitter == JITTER_BOUNDS
+    assert FitModel().bounds("6205", "inner").jitter is None
+    assert model.options().coherent_raw_lines is False
+    assert FitModel().options().coherent_raw_lines is True
+    assert "jitter" in model.description()
+    with pytest.raises(ValueError, match="jitter"):
+        Bounds(jitter=(1e-5, 1e-6))

@@ -44,7 +44,10 @@ class FitModel(eqx.Module):
         params: the simulator's parameters; None: `ModelParameters()` (no resonator).
         interval_prior: see `IdentifyOptions.interval_prior`.
         path: see `IdentifyOptions.transfer_path`.
-        jitter: fit the impacts' rms timing jitter with the defect (`Bounds.jitter`).
+        jitter: fit the impacts' rms timing jitter with the defect (`Bounds.jitter`); its
+            options then average every raw line over the windows
+            (`IdentifyOptions.coherent_raw_lines` False), which the jitter's closed form
+            describes, where a slipping recording's whole length smears them further.
     """
 
     profile: str = "flat"
@@ -87,11 +90,13 @@ class FitModel(eqx.Module):
 
     def options(self, **settings) -> IdentifyOptions:
         """`IdentifyOptions(**settings)` with this model's profile, interval prior and transfer
-        path (any of them in `settings` overrides the model's)."""
+        path, and the raw lines' read the jitter needs (any of them in `settings` overrides the
+        model's)."""
         own = {
             "profile": self.profile,
             "interval_prior": self.interval_prior,
             "transfer_path": self.path,
+            **({"coherent_raw_lines": False} if self.jitter else {}),
         }
         return IdentifyOptions(**{**own, **settings})
 
