@@ -5,7 +5,7 @@ For each record present in `../shared/data/cwru` (inner race 105-109 and 209, ou
 135 and 234; drive-end channel, in g: the loss is free of the transfer path, so units do not
 matter), the speed comes from the diagnosis (`diagnose(...).rpm`, the speed whose kinematic
 frequencies fit the fault lines, as `bearing-jax identify` does), and width and d_r are fitted in
-six model variants (`bearing_jax.identify.FitModel`):
+seven model variants (`bearing_jax.identify.FitModel`):
 
 - `flat`: the paper's model, a flat extra clearance d_r over the width (`FitModel.simulator()`);
 - `ball`: d_r capped at the depth a ball can reach into a pit of that width (w^2 / (8 r));
@@ -16,7 +16,9 @@ six model variants (`bearing_jax.identify.FitModel`):
   where the record resolves an entry-exit interval, the model-free width it implies enters the
   loss. This is `FitModel.cwru()`, what `bearing-jax identify` fits a CWRU record with;
 - `ball+path+interval`: the ball profile, a one-mode transfer path fitted from the record
-  itself (no rig's resonance built in) and the interval prior: `FitModel.rig()`.
+  itself (no rig's resonance built in) and the interval prior: `FitModel.rig()`;
+- `ball+res+interval+jitter`: `FitModel.cwru()` with the impacts' timing jitter fitted too
+  (`FitModel(jitter=True)`: the slip of a real bearing, docs/identification.md).
 
 The model-free interval width of every record is tabulated too. `ball+res` is the variant chosen
 beforehand as the principled one: the EDM pits are 0.28 mm deep, far deeper than a 7.94 mm ball
@@ -35,12 +37,12 @@ when the data folder is absent.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 import time
 from pathlib import Path
 
-import equinox as eqx
 import numpy as np
 from _study import log, machine, machine_line, parser, table, write  # sibling module
 
@@ -73,7 +75,7 @@ CONFIGS = {
     "ball+res": FitModel(profile="ball", params=CWRU_RESONATOR),
     "ball+res+interval": FitModel.cwru(),
     "ball+path+interval": FitModel.rig(),
-    "ball+res+interval+jitter": eqx.tree_at(lambda m: m.jitter, FitModel.cwru(), True),
+    "ball+res+interval+jitter": dataclasses.replace(FitModel.cwru(), jitter=True),
 }
 PRINCIPLED = "ball+res"
 GROUPS = ("bands", "raw_lines", "envelope_lines")

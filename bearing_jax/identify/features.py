@@ -508,9 +508,10 @@ def jittered(f: Features, jitter_s: ArrayLike, raw_hz: Array, envelope_hz: Array
     continuum around it, which the bands (power means) keep. So a raw line (a power) is
     scaled by exp(-(2 pi f jitter_s)^2) and an envelope line (an amplitude of the squared
     envelope) by exp(-(2 pi f jitter_s)^2 / 2); the bands are unchanged. Measured on the
-    model with `Slip` of 1 % rms (an outer-race 0.5 mm defect, 1750 rpm, 12 kHz, 0.2 s
-    windows): one jitter of 54 us fits the windows' raw lines 1-9 and envelope lines 1-5 to
-    within 1 % (docs/identification.md, "The model fitted").
+    model with `Slip` of 1 % rms (an outer-race 0.5 mm x 3 um defect, 1750 rpm, 12 kHz, 2 s
+    read in 0.2 s windows): one jitter of 82 us gives the windows' raw lines 1-9 to 1.5 % and
+    their envelope lines 1-5 to 0.5 % of the slip-free model's times these factors
+    (docs/identification.md, "The model fitted").
     """
     phase = (2.0 * jnp.pi * jitter_s) ** 2
     return eqx.tree_at(
