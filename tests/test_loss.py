@@ -138,13 +138,13 @@ def test_jittered_features_read_as_a_jittered_impulse_train():
 
 
 def test_fitted_jitter_takes_up_a_slipping_bearings_smeared_lines():
-    # The model's own recording with 1.5 % rms cage slip, 0.6 s: read at the truth with the
+    # The model's own recording with 1.5 % rms cage slip, 0.4 s: read at the truth with the
     # impacts' timing jitter at its box's floor (0.1 us: the slip-free model) the loss is far
     # above a fit's; with the jitter at tens of us it falls several times.
     rpm, width, depth = 1750.0, 0.5e-3, 3e-6
     params = bj.ModelParameters(slip=bj.Slip.random(0.015, seed=1))
     defect = bj.OuterRaceDefect(width=width, depth=depth)
-    sim = bj.simulate(defect, rpm=rpm, duration=0.6, fs=FS, params=params, step_deg=0.08)
+    sim = bj.simulate(defect, rpm=rpm, duration=0.4, fs=FS, params=params, step_deg=0.08)
     bounds = FitModel(jitter=True).bounds("6205", "outer")
     assert bounds.n_params == Bounds.for_bearing("6205", "outer").n_params + 1
     options = IdentifyOptions(coherent_raw_lines=False, step_deg=0.08)

@@ -483,25 +483,25 @@ def coherent_fraction(x: ArrayLike, fs: float, f0_hz: float, segment: int, n: in
 
 
 def line_frequencies(spec: FeatureSpec, geometry: BearingGeometry, rpm: ArrayLike) -> tuple:
-    """The frequencies (Hz) of the line features `features` reads at `rpm`: the raw lines'
-    (k f0, the blended ones left out) and the envelope lines' (k f0, then for the inner race
-    k f0 -+ fr for each harmonic whose sidebands are read), in the features' order."""
-    kind = defect_type(spec.fault)
-    f0 = kind.fault_frequency(geometry, rpm)
+    """The impact-train frequencies (Hz) behind the line features `features` reads at `rpm`,
+    in the features' order: the raw lines' (k f0, the blended ones left out) and the envelope
+    lines' (k f0, then for the inner race h f0 twice for the sidebands h f0 -+ fr of each
+    harmonic h whose sidebands are read: the shaft-locked load-zone modulation, which makes
+    them, does not jitter, so they keep their harmonic's coherence)."""
+    f0 = defect_type(spec.fault).fault_frequency(geometry, rpm)
     k = np.setdiff1d(np.arange(1, spec.n_raw_lines + 1), np.asarray(spec.blended_raw_lines))
-    raw = jnp.asarray(k, jnp.result_type(f0)) * f0
-    envelope = [jnp.arange(1, spec.n_envelope_lines + 1) * f0]
-    side_hz = kind.sideband_frequency(geometry, rpm)
-    if side_hz is not None:
-        for h in range(1, spec.n_sideband_harmonics + 1):
-            envelope.append(jnp.stack([h * f0 - side_hz, h * f0 + side_hz]))
-    return raw, jnp.concatenate(envelope)
+    sides = np.repeat(np.arange(1, spec.n_sideband_harmonics + 1), 2)
+    has_sides = defect_type(spec.fault).sideband_frequency(geometry, rpm) is not None
+    orders = np.concatenate([np.arange(1, spec.n_envelope_lines + 1), sides if has_sides else []])
+    dtype = jnp.result_type(f0)
+    return jnp.asarray(k, dtype) * f0, jnp.asarray(orders, dtype) * f0
 
 
 def jittered(f: Features, jitter_s: ArrayLike, raw_hz: Array, envelope_hz: Array) -> Features:
     """Features `f` of perfectly periodic impacts as they read when each impact's time
     jitters by a Gaussian of rms `jitter_s` (s) within the window: the slip of a real
-    bearing, whose cage speed wanders by about 1-2 %.
+    bearing, whose cage speed wanders by about 1-2 %. `raw_hz`, `envelope_hz`: the
+    impact-train frequencies behind each line (`line_frequencies`).
 
     A line at frequency f keeps the coherent part of the jittered impact train, its amplitude
     times the characteristic function exp(-(2 pi f jitter_s)^2 / 2); the rest spreads into the
