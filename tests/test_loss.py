@@ -2,13 +2,22 @@
 recording's harmonics (`bearing_jax.identify.features.coherent_fraction`), and the line features
 of impacts whose timing jitters (`features.jittered`)."""
 
+import dataclasses
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import bearing_jax as bj
-from bearing_jax.identify import Bounds, FitModel, IdentifyOptions, LossWeights, residuals
+from bearing_jax.identify import (
+    Bounds,
+    FitModel,
+    IdentifyOptions,
+    LossWeights,
+    identify,
+    residuals,
+)
 from bearing_jax.identify.features import (
     Features,
     FeatureSpec,
@@ -137,19 +146,29 @@ def test_jittered_features_read_as_a_jittered_impulse_train():
     np.testing.assert_allclose(none.raw_lines, periodic.raw_lines)
 
 
-def test_fitted_jitter_takes_up_a_slipping_bearings_smeared_lines():
-    # The model's own recording with 1.5 % rms cage slip, 0.4 s: read at the truth with the
-    # impacts' timing jitter at its box's floor (0.1 us: the slip-free model) the loss is far
-    # above a fit's; with the jitter at tens of us it falls several times.
-    rpm, width, depth = 1750.0, 0.5e-3, 3e-6
+SLIP_TRUTH = (1750.0, 0.5e-3, 3e-6)  # rpm, width (m), d_r (m)
+
+
+@pytest.fixture(scope="module")
+def slipping_recording():
+    """The model's own recording with 1.5 % rms cage slip: 0.4 s at 12 kHz, outer race."""
+    rpm, width, depth = SLIP_TRUTH
     params = bj.ModelParameters(slip=bj.Slip.random(0.015, seed=1))
     defect = bj.OuterRaceDefect(width=width, depth=depth)
     sim = bj.simulate(defect, rpm=rpm, duration=0.4, fs=FS, params=params, step_deg=0.08)
+    return np.asarray(sim.signal)
+
+
+def test_fitted_jitter_takes_up_a_slipping_bearings_smeared_lines(slipping_recording):
+    # Read at the truth with the impacts' timing jitter at its box's floor (0.1 us: the
+    # slip-free model) the loss is far above a fit's; with the jitter at tens of us it falls
+    # several times.
+    rpm, width, depth = SLIP_TRUTH
     bounds = FitModel(jitter=True).bounds("6205", "outer")
     assert bounds.n_params == Bounds.for_bearing("6205", "outer").n_params + 1
     options = IdentifyOptions(coherent_raw_lines=False, step_deg=0.08)
     evaluator = Evaluator.create(
-        np.asarray(sim.signal), FS, rpm, "outer", "6205", None, bounds, LossWeights(), options,
+        slipping_recording, FS, rpm, "outer", "6205", None, bounds, LossWeights(), options,
         None,
     )  # fmt: skip
     truth = np.asarray(to_unconstrained(width, depth, bounds))
@@ -159,6 +178,22 @@ def test_fitted_jitter_takes_up_a_slipping_bearings_smeared_lines():
     rows[1, 2] = _from_box(jnp.asarray(80e-6), *bounds.jitter)
     slip_free, jitter = evaluator.start_losses(rows)
     assert jitter < slip_free / 3
+
+
+def test_identify_reports_the_fitted_jitter(slipping_recording):
+    rpm, width, depth = SLIP_TRUTH
+    model = FitModel(jitter=True)
+    options = model.options(
+        start=(width, depth), n_starts=1, max_iterations=2, step_deg=0.08, sim_duration=0.1
+    )
+    fit = identify(
+        slipping_recording, FS, rpm, fault="outer", bounds=model.bounds("6205", "outer"),
+        options=options,
+    )  # fmt: skip
+    assert fit.loss < fit.history[0]
+    assert 20e-6 < fit.jitter < 300e-6
+    assert fit.as_dict()["jitter_us"] == pytest.approx(fit.jitter * 1e6)
+    assert "jitter_us" not in dataclasses.replace(fit, jitter=0.0).as_dict()
 
 
 def test_jitter_model_fits_the_jitter_from_windowed_raw_lines():
