@@ -472,3 +472,36 @@ def test_existing_plot_is_refused_before_the_recording_is_read(capsys, tmp_path,
     last = err.strip().splitlines()[-1]
     assert code == 2 and "--plot" in last and "exists" in last and how in last
     assert figure.read_bytes() == b"the user's figure"
+
+
+def test_identify_jitter_flag_fits_the_impacts_timing_jitter(tmp_path, monkeypatch, capsys):
+    # --jitter hands identify the jitter's search box and the per-window raw lines its closed
+    # form describes; without it the fit is the model's own. The result prints the jitter.
+    import bearing_jax.identify as identify_package
+    from bearing_jax.cli.identify import _print_result
+    from bearing_jax.identify.parameters import JITTER_BOUNDS
+
+    path = tmp_path / "x.npz"
+    np.savez(path, signal=np.random.default_rng(0).normal(size=6000), fs=12_000.0, rpm=1750.0)
+    calls = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_identify(*args, **kwargs):
+        calls.append(kwargs)
+        raise Stop
+
+    monkeypatch.setattr(identify_package, "identify", fake_identify)
+    for extra in ([], ["--jitter"]):
+        with pytest.raises(Stop):
+            main(["identify", str(path), "--fault", "outer", "--force", "-q", *extra])
+    plain, jittered = calls
+    assert plain["bounds"].jitter is None and plain["options"].coherent_raw_lines is True
+    assert jittered["bounds"].jitter == JITTER_BOUNDS
+    assert jittered["options"].coherent_raw_lines is False
+    capsys.readouterr()
+    out = dict(width_mm=0.3, width_std_mm=0.01, depth_um=2.0, depth_std_um=0.2, rpm=1750.0)
+    out.update(loss=1.0, converged=True, iterations=3, seconds=1.0, jitter_us=42.0)
+    _print_result(out, False)
+    assert "jitter 42.0 us" in capsys.readouterr().out

@@ -16,6 +16,7 @@ Exit codes: 0 converged, 1 the fit did not converge (the JSON still says so), 2 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from functools import partial
 
 from ..defects import NoDefect, defect_type
@@ -68,6 +69,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default=None,
         help="defect profile, overriding the model's: the paper's flat d_r, or capped at the "
         "ball's reach",
+    )
+    p.add_argument(
+        "--jitter",
+        action="store_true",
+        help="also fit the impacts' rms timing jitter (a slipping bearing's smeared lines) with "
+        "the defect; the raw lines are then read per window",
     )
     p.add_argument(
         "--starts", type=int, default=5, help=f"initial guesses (vmapped; 1 to {MAX_STARTS})"
@@ -175,6 +182,11 @@ def _check_diagnosis(args, recording, rpm: float, geometry) -> float:
     return found.rpm
 
 
+def _with_jitter(args, model: FitModel) -> FitModel:
+    """The model, fitting the impacts' timing jitter too where --jitter asks for it."""
+    return dataclasses.replace(model, jitter=True) if args.jitter else model
+
+
 def _fit(args, recording, rpm: float, geometry, model: FitModel):
     from ..identify import identify
 
@@ -195,6 +207,7 @@ def _fit(args, recording, rpm: float, geometry, model: FitModel):
             fault=args.fault,
             bearing_name=geometry,
             params=model.params,
+            bounds=model.bounds(geometry, args.fault),
             options=model.options(**settings),
             progress=report,
         )
@@ -208,6 +221,8 @@ def _print_result(out: dict, as_json: bool) -> None:
         f"width {out['width_mm']:.3f} +- {out['width_std_mm']:.3f} mm, "
         f"d_r {out['depth_um']:.2f} +- {out['depth_std_um']:.2f} um at {out['rpm']:.1f} rpm"
     )
+    if "jitter_us" in out:
+        print(f"impact timing jitter {out['jitter_us']:.1f} us rms")
     print(
         f"loss {out['loss']:.4g}, {'converged' if out['converged'] else 'NOT converged'} "
         f"after {out['iterations']} iterations, {out['seconds']:.1f} s"
@@ -248,6 +263,7 @@ def run(args: argparse.Namespace) -> int:
     recording, rpm, geometry = _load(args)
     catalog_record = "fault" in recording.info
     name, model = choose_fit_model(args.model, catalog_record=catalog_record)
+    model = _with_jitter(args, model)
     why = ""
     if args.model == "auto":
         why = f"; auto: {'a' if catalog_record else 'not a'} CWRU catalog record, --model to choose"
@@ -289,6 +305,7 @@ def _run_same_rig(args: argparse.Namespace) -> int:
     name, model = choose_fit_model(
         "rig" if args.model == "auto" else args.model, catalog_record=False
     )
+    model = _with_jitter(args, model)
     settings = {"n_starts": args.starts, "max_iterations": args.max_iterations}
     settings["std"] = STD_METHODS[args.std]
     settings["transfer_path"] = model.path or DEFAULT_PATH
@@ -306,6 +323,7 @@ def _run_same_rig(args: argparse.Namespace) -> int:
         fault=args.fault,
         bearing_name=loaded[0][2],
         params=model.params,
+        bounds=model.bounds(loaded[0][2], args.fault),
         options=model.options(**settings),
     )
     outs = [{"file": f, **r.as_dict()} for f, r in zip(files, joint.results, strict=True)]
