@@ -11,8 +11,9 @@ Two parts:
   widths compared with the nominal EDM diameters (0.007" = 0.178 mm, 0.021" = 0.533 mm).
 - `scale`: `--recordings` N (default 12) simulated recordings of one rig: a housing resonator
   inside the ODE that the fit is not told (3.2 kHz, 5 % damping, 1 kg), inner-race defects of
-  widths 0.15-1.2 mm and d_r 2-8 um (log-spaced, shuffled), speeds 1720-1797 rpm, 20 dB SNR,
-  `--duration` s each, fitted together: the wall time of the joint fit and each width's error.
+  the ball profile, widths 0.15-1.2 mm and d_r 2-8 um (log-spaced, shuffled), speeds
+  1720-1797 rpm, 20 dB SNR, `--duration` s each, fitted together: the wall time of the joint
+  fit and each width's error.
 
     .venv/bin/python identify/same_rig.py --out /tmp/sr --readme
     .venv/bin/python identify/same_rig.py --part scale --recordings 12 --out /tmp/sr
@@ -57,6 +58,8 @@ SCALE_WIDTH_MM = (0.15, 1.2)
 SCALE_DEPTH_UM = (2.0, 8.0)
 SCALE_RPM = (1720.0, 1797.0)
 SCALE_SNR_DB = 20.0
+# The recordings' defects have the profile the rig model fits (a ball entering a pit).
+SCALE_PROFILE = FitModel.rig().profile
 SCALE_SEED = 2024
 
 
@@ -143,7 +146,8 @@ def scale_part(n: int, duration: float, n_starts: int, max_iterations: int) -> d
     params = bj.ModelParameters(resonator=RIG_RESONATOR)
     xs = []
     for k, case in enumerate(cases):
-        defect = bj.InnerRaceDefect(case["width_mm"] * 1e-3, case["depth_um"] * 1e-6)
+        width, depth = case["width_mm"] * 1e-3, case["depth_um"] * 1e-6
+        defect = bj.InnerRaceDefect(width, depth, profile=SCALE_PROFILE)
         sim = bj.simulate(defect, rpm=case["rpm"], duration=duration, fs=SCALE_FS, params=params)
         xs.append(np.asarray(bj.add_sensor_noise(sim.signal, snr_db=SCALE_SNR_DB, seed=k)))
     log(f"simulated {n} recordings of {duration:g} s; fitting them together ...")
@@ -233,7 +237,8 @@ def markdown(payload: dict) -> str:
         errors = [abs(r["width_err_pct"]) for r in scale["rows"]]
         lines += [
             f"`same_rig.py --part scale`: {j['recordings']} simulated inner-race recordings of "
-            f"one rig ({j['duration_s']:g} s each, 12 kHz, {SCALE_SNR_DB:g} dB SNR, a "
+            f"one rig (ball-profile defects, {j['duration_s']:g} s each, 12 kHz, "
+            f"{SCALE_SNR_DB:g} dB SNR, a "
             f"{j['resonator_hz'] / 1e3:g} kHz housing resonator inside the ODE that the fit is "
             "not told), fitted together with the rig model.",
             "",
