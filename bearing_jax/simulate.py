@@ -426,6 +426,10 @@ def _batch_size(model: BearingModel) -> int | None:
     return next(iter(shapes))[0]
 
 
+# One compiled program per geometry, rather than one per operation of an eager call.
+_hertz_constant = eqx.filter_jit(hertz_constant)
+
+
 def check_model(model: BearingModel) -> Pending:
     """Check the model's physics (`_checks.check`): a ValueError now for a concrete value out
     of range; the conditions of traced ones, for `_checks.raise_if` on the result."""
@@ -447,7 +451,7 @@ def check_model(model: BearingModel) -> Pending:
     check("rpm", model.shaft_rate, POSITIVE, pending)  # a concrete rpm is checked before
     p.check(pending)
     with jax.ensure_compile_time_eval():  # the Hertz constant of a preset is concrete
-        hertz = hertz_constant(g) if p.hertz is None else p.hertz
+        hertz = _hertz_constant(g) if p.hertz is None else p.hertz
         limit = hertz * (MAX_CONTACT_DEFLECTION * g.ball_diameter) ** 1.5
     if not traced(limit):
         limit = float(limit)  # a Python float, so that comparing with it stages nothing

@@ -9,13 +9,18 @@ Two parts, both in one run:
   the feature, so a group whose entries are off by e (relative, root mean square) adds about
   (e / 0.02)^2 times its weight to the loss of a perfect fit.
 - `timing`: `identify` with its defaults on a canonical recording (a 4 s 12 kHz synthetic
-  outer-race recording at 20 dB SNR, and CWRU record 105 where ../shared/data/cwru holds it),
-  warm (in-process, after a first call) and cold (a fresh process with no compilation cache),
-  at the fit's default step and at 0.01 deg as the peer, interleaved.
+  outer-race recording at 20 dB SNR, and CWRU records 105 and 209 where ../shared/data/cwru
+  holds them), warm (in-process, after a first call) and cold (a fresh process with no
+  compilation cache), at the fit's default step and at 0.01 deg as the peer, interleaved.
+  `--quick` times the first and a warm call only (no fresh process).
+- `compiles` (not part of `both`): the programs one cold `identify` of the synthetic recording
+  compiles, in a fresh process with no compilation cache: for each, its trace, lowering and
+  XLA seconds (JAX's '/jax/core/compile/...' duration events), and the fit's wall time.
 
-    python benchmarks/fit_speed.py                 # both parts
+    python benchmarks/fit_speed.py                 # accuracy and timing
     python benchmarks/fit_speed.py --quick --json /tmp/fit_speed.json   # smoke test
     python benchmarks/fit_speed.py --part accuracy
+    python benchmarks/fit_speed.py --part compiles
 """
 
 from __future__ import annotations
@@ -63,7 +68,11 @@ QUICK_CASES = CASES[:1]
 # The timing part's canonical recording: the CWRU outer-race fault size, 4 s at 12 kHz, 20 dB.
 TIMING_DURATION_S, TIMING_SNR_DB, TIMING_SEED = 4.0, 20.0, 0
 QUICK_DURATION_S = 1.0  # --quick: a 1 s recording, one start, two iterations
-CWRU_RECORD = Path(__file__).resolve().parent.parent.parent / "shared/data/cwru/105.mat"
+CWRU_FOLDER = Path(__file__).resolve().parent.parent.parent / "shared/data/cwru"
+# CWRU records timed: 12 kHz drive-end inner-race faults of 0.007" and 0.021", 0 hp.
+CWRU_RECORDS = (105, 209)
+# The compiles part: programs that took less XLA time than this are summed in one row.
+SMALL_PROGRAM_S = 0.2
 
 
 def coarsest_step_deg(rpm: float, fs: float) -> float:
@@ -167,17 +176,19 @@ def canonical_recording(duration: float = TIMING_DURATION_S):
     return np.asarray(x), _common.FS, _common.RPM
 
 
-def cwru_recording():
-    """CWRU record 105 (12 kHz drive end, inner race) and the fit model the CLI picks for a
-    catalog record, or None where the record is not there."""
-    if not CWRU_RECORD.exists():
+def cwru_recording(record: int):
+    """CWRU `record` (signal, fs, rpm, fault) and the fit model the CLI picks for a catalog
+    record, or None where the record is not there."""
+    path = CWRU_FOLDER / f"{record}.mat"
+    if not path.exists():
         return None
-    from bearing_jax.data import load_recording
+    from bearing_jax.data import catalog_entry, load_recording
     from bearing_jax.identify import choose_fit_model
 
-    rec = load_recording(CWRU_RECORD)
+    rec = load_recording(path)
     _, model = choose_fit_model("auto", catalog_record=True)
-    return np.asarray(rec.signal, dtype=np.float64), rec.fs, rec.rpm, model
+    fault = catalog_entry(record).fault
+    return np.asarray(rec.signal, dtype=np.float64), rec.fs, rec.rpm, fault, model
 
 
 def fit_once(x, fs, rpm, fault, step_deg, quick, model=None) -> dict:
@@ -231,13 +242,14 @@ def recordings(quick: bool, cwru: bool = True) -> dict:
     duration = QUICK_DURATION_S if quick else TIMING_DURATION_S
     x, fs, rpm = canonical_recording(duration)
     out = {f"synthetic outer {duration:g} s 12 kHz 20 dB": (x, fs, rpm, "outer", None)}
-    cwru = cwru_recording() if cwru and not quick else None
-    if cwru is not None:
-        out["CWRU 105 (inner)"] = (cwru[0], cwru[1], cwru[2], "inner", cwru[3])
+    for record in CWRU_RECORDS if cwru and not quick else ():
+        found = cwru_recording(record)
+        if found is not None:
+            out[f"CWRU {record} ({found[3]})"] = found
     return out
 
 
-def timing(quick: bool, repeats: int, cwru: bool = True) -> dict:
+def timing(quick: bool, repeats: int, cwru: bool = True, cold_runs: bool = True) -> dict:
     # --quick: the default step alone (the 0.01 deg peer adds compilations, not a check).
     steps = {"default": None} if quick else {"default": None, "0.01 deg": REFERENCE_STEP_DEG}
     results = {}
@@ -250,10 +262,14 @@ def timing(quick: bool, repeats: int, cwru: bool = True) -> dict:
         for _ in range(repeats):
             for k, s in steps.items():
                 warm[k].append(fit_once(x, fs, rpm, fault, s, quick, model))
-                cold[k].append(cold_fit(saved, s, quick))
+                if cold_runs and not quick:
+                    cold[k].append(cold_fit(saved, s, quick))
         row = {}
         for k in steps:
-            med = lambda runs, key: statistics.median(r[key] for r in runs)  # noqa: E731
+
+            def med(runs, key):
+                return statistics.median(r[key] for r in runs) if runs else None
+
             n_sub = IdentifyOptions(step_deg=steps[k]).substeps(rpm, fs)
             row[k] = {
                 "substeps": n_sub,
@@ -269,23 +285,91 @@ def timing(quick: bool, repeats: int, cwru: bool = True) -> dict:
             }
         results[name] = row
         for k, r in row.items():
+            cold_text = "cold not timed"
+            if r["cold_s"] is not None:
+                cold_text = f"cold {r['cold_s']:.2f} s ({r['cold_process_s']:.1f} s with imports)"
             print(
                 f"  {name}, {k} ({r['step_deg']:.3f} deg, {r['substeps']} RK4 steps per"
-                f" sample): warm {r['warm_s']:.2f} s, cold"
-                f" {r['cold_s']:.2f} s ({r['cold_process_s']:.1f} s with imports), width"
-                f" {r['width_mm']:.4f} mm, d_r {r['depth_um']:.3f} um, {r['iterations']} it.",
+                f" sample): first call {r['first_call_s']:.2f} s, warm {r['warm_s']:.2f} s,"
+                f" {cold_text}, width {r['width_mm']:.4f} mm, d_r {r['depth_um']:.3f} um,"
+                f" {r['iterations']} it.",
                 flush=True,
             )
     return results
 
 
+def compile_table(duration: float) -> dict:
+    """In this (fresh) process: one `identify` of the synthetic recording, and what each
+    program it compiled cost (trace, lowering, XLA seconds, by JAX's duration events)."""
+    from jax import monitoring
+
+    x, fs, rpm = canonical_recording(duration)
+    events = []
+
+    def listen(event, seconds, **info):
+        events.append((event.rsplit("/", 1)[-1], info.get("fun_name", "?"), seconds))
+
+    monitoring.register_event_duration_secs_listener(listen)
+    t = time.perf_counter()
+    r = identify(x, fs, rpm, fault="outer")
+    wall = time.perf_counter() - t
+    programs: dict = {}
+    for event, name, seconds in events:
+        # Trace events name the function, the others jit(function).
+        name = name[4:-1] if name.startswith("jit(") else name
+        row = programs.setdefault(name, {"count": 0, "trace_s": 0.0, "lower_s": 0.0, "xla_s": 0.0})
+        if event == "jaxpr_trace_duration":
+            row["trace_s"] += seconds
+        elif event == "jaxpr_to_mlir_module_duration":
+            row["lower_s"] += seconds
+        elif event == "backend_compile_duration":
+            row["xla_s"] += seconds
+            row["count"] += 1
+    return {"fit_s": wall, "width_mm": r.width * 1e3, "depth_um": r.depth * 1e6,
+            "programs": programs}  # fmt: skip
+
+
+def compiles(duration: float) -> dict:
+    """`compile_table` in a fresh process with the compilation cache off."""
+    env = {**os.environ, "JAX_COMPILATION_CACHE_DIR": ""}
+    command = [sys.executable, __file__, "--compiles-here", repr(duration)]
+    out = subprocess.run(command, env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(out.stdout[-2000:] + out.stderr[-2000:])
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def print_compiles(result: dict) -> None:
+    programs = result["programs"]
+    big = {
+        k: v
+        for k, v in programs.items()
+        if v["xla_s"] >= SMALL_PROGRAM_S or v["trace_s"] >= SMALL_PROGRAM_S
+    }
+    small = [v for k, v in programs.items() if k not in big and v["count"]]
+    rows = [[k, v["count"], f"{v['trace_s']:.2f}", f"{v['lower_s']:.2f}", f"{v['xla_s']:.2f}"]
+            for k, v in sorted(big.items(), key=lambda kv: -kv[1]["xla_s"])]  # fmt: skip
+    sums = [sum(v[key] for v in small) for key in ("trace_s", "lower_s", "xla_s")]
+    count = sum(v["count"] for v in small)
+    rows.append([f"{len(small)} smaller programs", count, *[f"{t:.2f}" for t in sums]])
+    total = [sum(v[key] for v in programs.values()) for key in ("trace_s", "lower_s", "xla_s")]
+    rows.append(["all", sum(v["count"] for v in programs.values()), *[f"{t:.2f}" for t in total]])
+    print(_common.table(rows, ["program", "compiled", "trace s", "lowering s", "XLA s"]))
+    print(f"  the fit: {result['fit_s']:.1f} s wall, width {result['width_mm']:.4f} mm")
+
+
 def main() -> None:
     p = _common.parser(__doc__.split("\n\n")[0])
-    p.add_argument("--part", choices=("accuracy", "timing", "both"), default="both")
+    p.add_argument("--part", choices=("accuracy", "timing", "both", "compiles"), default="both")
     p.add_argument("--no-cwru", action="store_true", help="time the synthetic recording only")
+    p.add_argument("--no-cold", action="store_true", help="time in-process calls only")
     p.add_argument("--cold", default=None, help=argparse_hidden())
     p.add_argument("--step", default="default", help=argparse_hidden())
+    p.add_argument("--compiles-here", type=float, default=None, help=argparse_hidden())
     args = p.parse_args()
+    if args.compiles_here is not None:
+        print(json.dumps(compile_table(args.compiles_here)))
+        return
     if args.cold is not None:
         x, fs, rpm, fault, model = load_recording_file(args.cold)
         step = None if args.step == "default" else float(args.step)
@@ -301,7 +385,14 @@ def main() -> None:
     if args.part in ("timing", "both"):
         repeats = args.repeats or (1 if args.quick else 3)
         print(f"fit time, medians of {repeats} interleaved repeats:")
-        results["timing"] = timing(args.quick, repeats, cwru=not args.no_cwru)
+        results["timing"] = timing(
+            args.quick, repeats, cwru=not args.no_cwru, cold_runs=not args.no_cold
+        )
+    if args.part == "compiles":
+        duration = QUICK_DURATION_S if args.quick else TIMING_DURATION_S
+        print(f"programs compiled by one cold identify ({duration:g} s synthetic recording):")
+        results["compiles"] = compiles(duration)
+        print_compiles(results["compiles"])
     _common.write_json(args.json, "fit_speed", info, results)
 
 

@@ -4,6 +4,7 @@ import functools
 import importlib
 import json
 import math
+import threading
 
 import equinox as eqx
 import jax
@@ -297,6 +298,23 @@ def test_identify_recovers_width_and_depth_from_the_default_start(recording):
     assert result.history[-1] <= result.history[0]
     assert 0 < result.width_std < 0.1 * result.width
     assert set(result.as_dict()) == set(IDENTIFY_KEYS)
+
+
+def test_identify_traces_the_solver_only_in_its_background_compile_threads(recording, monkeypatch):
+    # The solver's programs (its Jacobian, the start ranking's batch) are traced and compiled
+    # while the recording is read; the fit's own calls find them compiled.
+    threads, original = [], problem_module.simulate
+
+    def counted(*args, **kwargs):
+        threads.append(threading.current_thread().name)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(problem_module, "simulate", counted)
+    jax.clear_caches()
+    quick = IdentifyOptions(n_starts=3, max_iterations=2, interval_scan=0)
+    fit = identify(recording, FS, RPM, fault="outer", options=quick)
+    assert threads and all(name.startswith("bearing-jax-compile") for name in threads)
+    assert fit.iterations >= 1 and np.isfinite(fit.loss)
 
 
 def test_bootstrap_std_of_a_fit_is_never_below_its_laplace_std(recording):

@@ -39,6 +39,8 @@ import inspect
 import time
 from collections.abc import Callable
 
+import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
@@ -100,6 +102,33 @@ SCAN_STEPS_PER_PERIOD = 3.0
 _TINY = 1e-300
 
 
+# The host-side arithmetic of a fit, each piece one compiled program (called eagerly, jnp
+# compiles one small program per operation the first time it meets each: 80 of them in a fit,
+# a few seconds of a cold one). The numbers are passed as arrays, so that one program serves
+# every value.
+_to_unconstrained = eqx.filter_jit(to_unconstrained)
+_to_physical = eqx.filter_jit(to_physical)
+_max_drop = jax.jit(max_drop)
+
+
+@eqx.filter_jit
+def _update(method, max_iterations: int, direction, opt_state, u):
+    """The optimiser's step from `direction` at u: (trial, updates, new state)."""
+    updates, new_state = method.optimiser(max_iterations).update(direction, opt_state, u)
+    return optax.apply_updates(u, updates), updates, new_state
+
+
+def unconstrained(width, depth, bounds: Bounds, rpm: float) -> np.ndarray:
+    """`to_unconstrained(width, depth, bounds, rpm, rpm)` through one compiled program."""
+    rpm = jnp.asarray(rpm)
+    return np.asarray(_to_unconstrained(jnp.asarray(width), jnp.asarray(depth), bounds, rpm, rpm))
+
+
+def physical(u, bounds: Bounds, rpm: float) -> DefectEstimate:
+    """`to_physical(u, bounds, rpm)` through one compiled program."""
+    return _to_physical(jnp.asarray(u), bounds, jnp.asarray(rpm))
+
+
 @float64_by_default
 def identify(
     signal,
@@ -135,13 +164,17 @@ def identify(
     fs, rpm = float(fs), float(rpm)
     if bounds is None:
         bounds = Bounds.for_bearing(bearing_name, fault)
+    # The solver's programs compile in the background while the recording is read.
     evaluator = Evaluator.create(
-        signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec
-    )
+        signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec,
+        compile_starts=options.n_starts,
+    )  # fmt: skip
     starts = _starts(options, bounds, rpm)
     scan = _interval_scan(signal, fs, rpm, evaluator.problem.geometry, bounds, options)
     starts = evaluator.with_path(np.concatenate([starts, scan]) if len(scan) else starts)
+    evaluator.wait_compiled("start_losses")
     u = starts[int(np.argmin(_start_losses(evaluator, starts, options)))]
+    evaluator.wait_compiled("simulate")
     u, ev, history, converged = _minimise(evaluator, u, options, progress)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     own = np.asarray(u)[: bounds.n_params]
@@ -180,7 +213,7 @@ def result(
     """The `Identification` of one recording's fit: its defect's unconstrained values `own`,
     their (width, depth) std, its evaluation `ev` at the optimum; `loss` its own (default: the
     fit's last)."""
-    p = to_physical(jnp.asarray(own), bounds, rpm)
+    p = physical(own, bounds, rpm)
     return Identification(
         width=float(p.width),
         depth=float(p.depth),
@@ -220,8 +253,10 @@ def _minimise(evaluator: Evaluator, u: np.ndarray, options: IdentifyOptions, pro
     converged = False
     for iteration in range(1, options.max_iterations + 1):
         direction = jnp.asarray(method.direction(J, r, state))
-        updates, new_state = optimiser.update(direction, opt_state, u)
-        trial = np.asarray(optax.apply_updates(jnp.asarray(u), updates))
+        trial, updates, new_state = _update(
+            method, options.max_iterations, direction, opt_state, jnp.asarray(u)
+        )
+        trial = np.asarray(trial)
         trial_simulation, new_ev, new_loss = evaluator.evaluate(trial, reference)
         step = float(np.linalg.norm(np.asarray(updates)))
         if not method.keeps(new_loss, loss):
@@ -358,7 +393,7 @@ def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:
             frac = frac * START_SPAN + START_OFFSET
             frac = np.clip(frac + rng.uniform(-START_JITTER, START_JITTER, 2), *START_LIMITS)
             guesses.append(tuple(np.exp(lo + frac * (hi - lo))))
-    return np.stack([np.asarray(to_unconstrained(w, d, bounds, rpm, rpm)) for w, d in guesses])
+    return np.stack([unconstrained(w, d, bounds, rpm) for w, d in guesses])
 
 
 def _start_losses(evaluator: Evaluator, starts: np.ndarray, options: IdentifyOptions):
@@ -406,7 +441,8 @@ def _interval_scan(signal, fs, rpm, geometry, bounds: Bounds, options: IdentifyO
     if not widths:
         return none
     widths = np.asarray(widths)
-    reach = np.minimum(np.asarray(max_drop(widths, geometry.ball_diameter)), bounds.depth[1])
+    drops = [float(_max_drop(w, geometry.ball_diameter)) for w in widths]
+    reach = np.minimum(np.asarray(drops), bounds.depth[1])
     depths = np.sqrt(bounds.depth[0] * np.maximum(reach, bounds.depth[0]))
     pairs = zip(widths, depths, strict=True)
-    return np.stack([np.asarray(to_unconstrained(w, d, bounds, rpm, rpm)) for w, d in pairs])
+    return np.stack([unconstrained(w, d, bounds, rpm) for w, d in pairs])

@@ -18,6 +18,9 @@ carried through the RK4 steps.
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Callable
+from concurrent.futures import Future
 
 import equinox as eqx
 import jax
@@ -250,11 +253,77 @@ def start_losses(starts: Array, problem: Problem, recorded: Features) -> Array:
 
 
 _recording_features = eqx.filter_jit(recording_features)
+# One compiled program, rather than one per operation of an eager call.
+_predicted = eqx.filter_jit(Evaluation.predicted)
 
 
 @eqx.filter_jit
 def _housing_signal(u: Array, problem: Problem) -> Array:
     return problem.housing_signal(u)
+
+
+def _zeros_like(shapes):
+    """Arrays of zeros with the shapes and dtypes of `shapes` (`jax.eval_shape`'s output), on
+    the host (numpy: no program compiled to make them)."""
+    return jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+
+
+def compile_ahead(problem: Problem, n_u: int, n_starts: int) -> Callable[[str], None]:
+    """Compile the fit's programs for `problem` in background threads, while the caller goes
+    on (reading the recording's features, its interval scan); returns `wait(name)`, which
+    blocks until program `name` ("start_losses" or "simulate") is compiled and re-raises what
+    its compilation raised.
+
+    XLA releases the GIL while it compiles, so the solver's Jacobian program (then the
+    residuals'), the start ranking's batch of `n_starts` rows (none where `n_starts` < 2)
+    and the caller's own compile side by side on a host of several cores; the calls that
+    follow find them in JAX's caches (the same functions, shapes and settings). `n_u` is the
+    fitted vector's length.
+    """
+    x64 = bool(jax.config.jax_enable_x64)  # the caller's scoped precision, for the threads
+    ranking, solver = Future(), Future()
+
+    def solver_programs():
+        with jax.enable_x64(x64):
+            u = np.zeros(n_u)
+            lowered = simulate_features.lower(u, problem)
+            shapes = jax.eval_shape(lambda v: simulate_features(v, problem), u)
+            simulation = _zeros_like(shapes)
+            if n_starts > 1:
+                _in_thread(ranking, start_ranking, simulation.features)
+            else:
+                ranking.set_result(None)
+            lowered.compile()
+            f = simulation.features
+            evaluate.lower(u, simulation, problem, f, f).compile()
+
+    def start_ranking(recorded):
+        with jax.enable_x64(x64):
+            start_losses.lower(np.zeros((n_starts, n_u)), problem, recorded).compile()
+
+    def or_ranking_fails():
+        try:
+            solver_programs()
+        except BaseException as e:
+            if not ranking.running() and not ranking.done():
+                ranking.set_exception(e)  # it never started: the same error for its waiter
+            raise
+
+    _in_thread(solver, or_ranking_fails)
+    return lambda name: (ranking if name == "start_losses" else solver).result()
+
+
+def _in_thread(future: Future, fn, *args) -> None:
+    """Run fn(*args) in a daemon thread, its result or exception into `future`."""
+    future.set_running_or_notify_cancel()
+
+    def run():
+        try:
+            future.set_result(fn(*args))
+        except BaseException as e:  # handed to the thread that waits
+            future.set_exception(e)
+
+    threading.Thread(target=run, daemon=True, name="bearing-jax-compile").start()
 
 
 def canonical_step_rpm(rpm: float, fs: float, step_deg: float, n_sub: int | None = None) -> float:
@@ -300,12 +369,28 @@ class Evaluator(eqx.Module):
     recorded: Features
     # The transfer path's start in unconstrained numbers (empty without a fitted path).
     path_u0: np.ndarray = eqx.field(default_factory=lambda: np.zeros(0))
+    # `compile_ahead`'s wait(name), or None where nothing compiles in the background.
+    compiling: Callable[[str], None] | None = eqx.field(static=True, default=None)
 
     @classmethod
     def create(
-        cls, signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec
+        cls,
+        signal,
+        fs,
+        rpm,
+        fault,
+        bearing_name,
+        params,
+        bounds,
+        weights,
+        options,
+        spec,
+        *,
+        compile_starts: int | None = None,
     ) -> Evaluator:
-        """Check the recording and read its features (the arguments are `identify`'s)."""
+        """Check the recording and read its features (the arguments are `identify`'s); with
+        `compile_starts`, the fit's programs compile meanwhile (`compile_ahead`, the starts
+        ranked in batches of that many rows; not with a fitted transfer path)."""
         geometry = bearing(bearing_name)
         x = np.asarray(signal, dtype=np.float64)
         check_recording(x, fs, rpm, geometry, fault)
@@ -336,6 +421,10 @@ class Evaluator(eqx.Module):
             **_interval_prior(x, fs, rpm, geometry, options),
             **path,
         )
+        compiling = None
+        if compile_starts is not None and options.transfer_path is None:
+            n_u = bounds.n_params + path_u0.size
+            compiling = compile_ahead(problem, n_u, compile_starts)
         samples = jnp.asarray(x)
         recorded = _recording_features(
             samples, fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
@@ -350,7 +439,12 @@ class Evaluator(eqx.Module):
             box = PathBox.around(start, fs)
             problem = eqx.tree_at(lambda q: q.path_box, problem, box)
             path_u0 = np.asarray(path_to_unconstrained(start, box))
-        return cls(problem, recorded, path_u0)
+        return cls(problem, recorded, path_u0, compiling)
+
+    def wait_compiled(self, name: str) -> None:
+        """Wait for program `name` of `compile_ahead` ("start_losses", "simulate"), if any."""
+        if self.compiling is not None:
+            self.compiling(name)
 
     def with_path_start(self, start: TransferPath) -> Evaluator:
         """This evaluator with its fitted path started at `start` (its box around it)."""
@@ -386,7 +480,7 @@ class Evaluator(eqx.Module):
             simulation = self.simulate(u)
         u = jnp.asarray(u)
         ev = evaluate(u, simulation, self.problem, self.recorded, reference)
-        loss = float(jnp.sum(ev.residuals**2))
+        loss = float(np.sum(np.asarray(ev.residuals) ** 2))
         return simulation, ev, loss if math.isfinite(loss) else math.inf
 
     def reweighted(
@@ -394,7 +488,7 @@ class Evaluator(eqx.Module):
     ) -> tuple[Features, Evaluation, float]:
         """The noise errors' reference moved to the prediction of evaluation `ev` (at u), and
         the evaluation at u with it (from `simulation`, at u: no solver run)."""
-        reference = ev.predicted(self.recorded)
+        reference = _predicted(ev, self.recorded)
         _, ev, loss = self.evaluate(u, reference, simulation)
         return reference, ev, loss
 
