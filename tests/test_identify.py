@@ -300,23 +300,6 @@ def test_identify_recovers_width_and_depth_from_the_default_start(recording):
     assert set(result.as_dict()) == set(IDENTIFY_KEYS)
 
 
-def test_identify_traces_the_solver_only_in_its_background_compile_threads(recording, monkeypatch):
-    # The solver's programs (its Jacobian, the start ranking's batch) are traced and compiled
-    # while the recording is read; the fit's own calls find them compiled.
-    threads, original = [], problem_module.simulate
-
-    def counted(*args, **kwargs):
-        threads.append(threading.current_thread().name)
-        return original(*args, **kwargs)
-
-    monkeypatch.setattr(problem_module, "simulate", counted)
-    jax.clear_caches()
-    quick = IdentifyOptions(n_starts=3, max_iterations=2, interval_scan=0)
-    fit = identify(recording, FS, RPM, fault="outer", options=quick)
-    assert threads and all(name.startswith("bearing-jax-compile") for name in threads)
-    assert fit.iterations >= 1 and np.isfinite(fit.loss)
-
-
 def test_bootstrap_std_of_a_fit_is_never_below_its_laplace_std(recording):
     # The bootstrap reads noise redraws of the fitted model at the recording's own noise level,
     # each by one Gauss-Newton step: a spread that includes the noise's bias, floored at the
@@ -332,17 +315,22 @@ def test_bootstrap_std_of_a_fit_is_never_below_its_laplace_std(recording):
 
 def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypatch):
     # A recording of the same length at another speed (same solver sub-step count) reuses the
-    # compiled evaluation: the simulator is not traced again.
+    # compiled evaluation: the simulator is not traced again. The first fit traces it only in
+    # the threads that compile its programs while the recording is read.
     traces, original = [], problem_module.simulate
-    monkeypatch.setattr(
-        problem_module, "simulate", lambda *a, **k: traces.append(1) or original(*a, **k)
-    )
+
+    def counted(*args, **kwargs):
+        traces.append(threading.current_thread().name)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(problem_module, "simulate", counted)
     jax.clear_caches()
     other = bj.simulate(bj.OuterRaceDefect(0.3e-3, 3e-6), rpm=1740.0, duration=1.0, fs=FS)
     quick = IdentifyOptions(n_starts=3, max_iterations=2, interval_scan=0)
     first = identify(recording, FS, RPM, fault="outer", options=quick)
     n_first = len(traces)
     assert n_first >= 1
+    assert all(name.startswith("bearing-jax-compile") for name in traces)
     second = identify(np.asarray(other.signal), FS, 1740.0, fault="outer", options=quick)
     assert len(traces) == n_first and second.iterations >= 1
     # Reused, the compiled evaluation gives the first recording's fit back to the last bit.
