@@ -103,7 +103,7 @@ _TINY = 1e-300
 
 
 # The host-side arithmetic of a fit, each piece one compiled program (called eagerly, jnp
-# compiles one small program per operation the first time it meets each: 80 of them in a fit,
+# compiles one small program per operation the first time it meets each: 83 in one fit,
 # a few seconds of a cold one). The numbers are passed as arrays, so that one program serves
 # every value.
 _to_unconstrained = eqx.filter_jit(to_unconstrained)
