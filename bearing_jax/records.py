@@ -73,7 +73,7 @@ def simulate_record(
         duration=duration,
         fs=fs,
         step_deg=step_deg,
-        bearing_name=geometry,
+        bearing=geometry,
         progress=progress,
     )
     clean = np.asarray(sim.signal)  # blocks until the run is done

@@ -24,7 +24,8 @@ from .antialias import DEFAULT_OVERSAMPLE, HALF_LENGTH, decimate
 from .contact import hertz_constant
 from .defects import AbstractDefect, NoDefect
 from .devices import shard_over_devices
-from .geometry import BearingGeometry, bearing
+from .geometry import BearingGeometry
+from .geometry import bearing as resolve_bearing
 from .model import BearingModel, ModelParameters
 from .solver import AbstractSolver, as_solver
 
@@ -186,7 +187,7 @@ def simulate(
     duration: float,
     fs: float = 12_000.0,
     step_deg: float = DEFAULT_STEP_DEG,
-    bearing_name: BearingGeometry | str = "6205",
+    bearing: BearingGeometry | str = "6205",
     params: ModelParameters | None = None,
     settle: float = DEFAULT_SETTLE,
     oversample: int = DEFAULT_OVERSAMPLE,
@@ -213,7 +214,7 @@ def simulate(
         duration: length of the output (s), after `settle` s that are simulated and dropped.
         fs: output sample rate (Hz).
         step_deg: solver step in degrees of shaft rotation (0.01, the paper's).
-        bearing_name: geometry preset ("6205", "paper", "6203") or a `BearingGeometry`.
+        bearing: geometry preset ("6205", "paper", "6203") or a `BearingGeometry`.
         params: model parameters (defaults: `ModelParameters()`).
         settle: time simulated before the first output sample (s).
         oversample: internal grid rate over fs for anti-aliasing (see `antialias`).
@@ -247,7 +248,7 @@ def simulate(
         duration,
         fs,
         step_deg,
-        bearing_name,
+        bearing,
         params,
         settle,
         oversample,
@@ -295,7 +296,7 @@ def _prepare(
     duration,
     fs,
     step_deg,
-    bearing_name,
+    bearing,
     params,
     settle,
     oversample,
@@ -304,7 +305,7 @@ def _prepare(
 ):
     """Checked arguments of `simulate`: the model (float leaves as `dtype` arrays), the step
     dt (s), the run's static `_Grid`, and the pending checks of traced values."""
-    geometry = bearing(bearing_name)
+    geometry = resolve_bearing(bearing)
     defect = NoDefect() if defect is None else defect
     dtype = jnp.result_type(float) if dtype is None else jnp.dtype(dtype)
     if dtype not in DTYPES:

@@ -161,7 +161,7 @@ def fit_record(record: int, config: str, options: IdentifyOptions, data_dir: Pat
             rec.fs,
             found.rpm,
             fault=entry.fault,
-            bearing_name="6205",
+            bearing="6205",
             params=model.params,
             bounds=model.bounds("6205", entry.fault),
             options=opts,

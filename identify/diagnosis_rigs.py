@@ -144,7 +144,7 @@ def _clean(case: dict, fault: str) -> np.ndarray:
         rpm=case["rpm"],
         duration=DURATION_S,
         fs=case["fs"],
-        bearing_name=case["bearing"],
+        bearing=case["bearing"],
         params=params,
     )
     return np.asarray(sim.signal)

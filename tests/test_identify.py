@@ -559,13 +559,13 @@ def test_inner_race_window_resolves_the_sidebands_of_a_6203():
     # not share (measured loss at the truth 4.3 from 2 s); 38 turns resolve them.
     rpm, width, depth = 1797.0, 0.40e-3, 3e-6
     x = bj.simulate(
-        bj.InnerRaceDefect(width, depth), rpm=rpm, duration=2.0, fs=FS, bearing_name="6203"
+        bj.InnerRaceDefect(width, depth), rpm=rpm, duration=2.0, fs=FS, bearing="6203"
     ).signal
     turns = IdentifyOptions().window_seconds("inner", rpm, "6203") * rpm / 60.0
     assert turns == pytest.approx(38.0, rel=1e-12)
     assert IdentifyOptions().window_seconds("inner", rpm) * rpm / 60.0 == pytest.approx(15.0)
     at_truth = dict(start=(width, depth), n_starts=1, max_iterations=0)
-    kw = dict(fault="inner", bearing_name="6203")
+    kw = dict(fault="inner", bearing="6203")
     resolved = identify(np.asarray(x), FS, rpm, options=IdentifyOptions(**at_truth), **kw)
     blended = IdentifyOptions(sim_duration=15 * 60.0 / rpm, **at_truth)
     assert resolved.loss < 0.05

@@ -205,7 +205,7 @@ def _fit(args, recording, rpm: float, geometry, model: FitModel):
             recording.fs,
             rpm,
             fault=args.fault,
-            bearing_name=geometry,
+            bearing=geometry,
             params=model.params,
             bounds=model.bounds(geometry, args.fault),
             options=model.options(**settings),
@@ -233,7 +233,7 @@ def _note_interval(recording, rpm: float, geometry, quiet: bool) -> None:
     """The model-free entry-exit interval, as a check of the fitted width."""
     from ..identify.interval import entry_exit_interval
 
-    iv = entry_exit_interval(recording.signal, recording.fs, rpm, bearing_name=geometry)
+    iv = entry_exit_interval(recording.signal, recording.fs, rpm, bearing=geometry)
     if iv.resolved:
         common.note(
             f"model-free check: entry-exit interval {iv.interval_s * 1e3:.3f} ms, i.e. a width of"
@@ -321,7 +321,7 @@ def _run_same_rig(args: argparse.Namespace) -> int:
         rates.pop(),
         [rpm for _, rpm, _ in loaded],
         fault=args.fault,
-        bearing_name=loaded[0][2],
+        bearing=loaded[0][2],
         params=model.params,
         bounds=model.bounds(loaded[0][2], args.fault),
         options=model.options(**settings),

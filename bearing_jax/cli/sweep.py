@@ -149,7 +149,7 @@ def check_chunk_memory(args: argparse.Namespace, rpms: list[float], n_devices: i
             defect,
             rpm=rpm,
             step_rpm=max(rpms),
-            bearing_name=args.geometry,
+            bearing=args.geometry,
             throw=False,
             checks=False,
             **run,

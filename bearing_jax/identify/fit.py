@@ -136,7 +136,7 @@ def identify(
     rpm: float,
     *,
     fault: str,
-    bearing_name: BearingGeometry | str = "6205",
+    bearing: BearingGeometry | str = "6205",
     params: ModelParameters | None = None,
     bounds: Bounds | None = None,
     weights: LossWeights = LossWeights(),  # noqa: B008
@@ -150,10 +150,10 @@ def identify(
         signal: the recording (1-D, any units: the loss is free of the transfer path).
         fs: its sample rate (Hz). rpm: the shaft speed (rev/min).
         fault: "outer" or "inner".
-        bearing_name, params: the model (defaults: the 6205 and `ModelParameters()`; see
+        bearing, params: the model (defaults: the 6205 and `ModelParameters()`; see
             `FitModel` for the presets).
         bounds: the search box (and whether the speed is fitted); None:
-            `Bounds.for_bearing(bearing_name, fault)`, from 0.05 mm to just below the ball
+            `Bounds.for_bearing(bearing, fault)`, from 0.05 mm to just below the ball
             spacing, and up to the depth a ball reaches at that width.
         weights: the feature groups' weights in the loss. options: see `IdentifyOptions`.
         spec: the features read (default: `FeatureSpec.for_recording`).
@@ -163,10 +163,10 @@ def identify(
     t_start = time.perf_counter()
     fs, rpm = float(fs), float(rpm)
     if bounds is None:
-        bounds = Bounds.for_bearing(bearing_name, fault)
+        bounds = Bounds.for_bearing(bearing, fault)
     # The solver's programs compile in the background while the recording is read.
     evaluator = Evaluator.create(
-        signal, fs, rpm, fault, bearing_name, params, bounds, weights, options, spec,
+        signal, fs, rpm, fault, bearing, params, bounds, weights, options, spec,
         compile_starts=options.n_starts,
     )  # fmt: skip
     starts = _starts(options, bounds, rpm)
@@ -292,7 +292,7 @@ def linearised_estimate(
     Started at the truth of a synthetic recording, its offset from the truth is the fit's
     error to first order, at the cost of one evaluation instead of a fit, so many noise
     draws can tell a bias from scatter (`identify/noise_bias.py`). `settings` are `identify`'s
-    keyword arguments but `progress` (bearing_name, params, bounds, weights, options, spec;
+    keyword arguments but `progress` (bearing, params, bounds, weights, options, spec;
     the same defaults); the speed is held at `rpm`.
     """
     bound = inspect.signature(identify).bind(signal, fs, rpm, fault=fault, **settings)
@@ -302,7 +302,7 @@ def linearised_estimate(
         raise TypeError("linearised_estimate takes no progress callback")
     fs, rpm, bounds = float(fs), float(rpm), args["bounds"]
     if bounds is None:
-        bounds = args["bounds"] = Bounds.for_bearing(args["bearing_name"], fault)
+        bounds = args["bounds"] = Bounds.for_bearing(args["bearing"], fault)
     evaluator = Evaluator.create(**{**args, "fs": fs, "rpm": rpm})
     u = jnp.asarray(evaluator.with_path(to_unconstrained(width, depth, bounds, rpm, rpm))[0])
     _, ev, _ = evaluator.at_prediction(u)
@@ -426,7 +426,7 @@ def _interval_scan(signal, fs, rpm, geometry, bounds: Bounds, options: IdentifyO
         x,
         fs,
         rpm,
-        bearing_name=geometry,
+        bearing=geometry,
         min_width=SCAN_MIN_WIDTH,
         max_width=bounds.width[1],
         count=SCAN_PEAKS,

@@ -29,7 +29,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import signal as sig
-from ..geometry import BearingGeometry, bearing
+from ..geometry import BearingGeometry
+from ..geometry import bearing as resolve_bearing
 
 MIN_LAG_SAMPLES = 3
 # The widest defect searched for by default (the interval prior, the CLI's report): a prior,
@@ -133,11 +134,11 @@ def _refined(ac: np.ndarray, best: int) -> tuple[float, float]:
     return best + float(np.clip(shift, -0.5, 0.5)), float(b)
 
 
-def _read(signal, fs, rpm, bearing_name="6205", max_width=DEFAULT_MAX_WIDTH, window_s=0.2):
+def _read(signal, fs, rpm, bearing="6205", max_width=DEFAULT_MAX_WIDTH, window_s=0.2):
     """The whitened autocorrelation of a recording, the rolling speed (m/s) and the lags of
     the autocorrelation's peaks up to a `max_width` defect's, highest first."""
     ac = _whitened_autocorrelation(np.asarray(signal, dtype=np.float64), fs, window_s)
-    speed = rolling_speed(bearing(bearing_name), float(rpm))
+    speed = rolling_speed(resolve_bearing(bearing), float(rpm))
     return ac, speed, _peaks(ac, int(math.ceil(max_width / speed * fs)) + 1)
 
 
@@ -146,7 +147,7 @@ def entry_exit_interval(
     fs: float,
     rpm: float,
     *,
-    bearing_name: BearingGeometry | str = "6205",
+    bearing: BearingGeometry | str = "6205",
     max_width: float = DEFAULT_MAX_WIDTH,
     window_s: float = 0.2,
 ) -> EntryExitInterval:
@@ -157,7 +158,7 @@ def entry_exit_interval(
     samples and the lag of a `max_width` defect that stands `MIN_PROMINENCE` above the dip
     before it, refined by a parabola through the three samples around it.
     """
-    ac, speed, peaks = _read(signal, fs, rpm, bearing_name, max_width, window_s)
+    ac, speed, peaks = _read(signal, fs, rpm, bearing, max_width, window_s)
     min_width = MIN_LAG_SAMPLES / fs * speed
     if not peaks:
         nan = math.nan
@@ -178,7 +179,7 @@ def interval_candidates(
     signal, fs: float, rpm: float, *, min_width: float = DEFAULT_MAX_WIDTH, count: int = 3, **read
 ) -> np.ndarray:
     """The widths (m) of the `count` highest peaks of the autocorrelation that
-    `entry_exit_interval` reads (`read`: its keywords bearing_name, max_width, window_s) at
+    `entry_exit_interval` reads (`read`: its keywords bearing, max_width, window_s) at
     widths above `min_width`, highest first (fewer where there are fewer). Over lags of
     several millimetres the entry-exit peak of a spall need not be the highest (measured: a
     2.97 mm spall at 1800 rpm peaks highest at 8.2 mm), so a search for a spall's width

@@ -31,7 +31,8 @@ from jax import Array
 from ..antialias import DEFAULT_OVERSAMPLE
 from ..defects import defect_type
 from ..devices import shard_over_devices
-from ..geometry import BearingGeometry, bearing
+from ..geometry import BearingGeometry
+from ..geometry import bearing as resolve_bearing
 from ..model import ModelParameters
 from ..simulate import simulate, solver_step
 from .features import (
@@ -165,7 +166,7 @@ class Problem(eqx.Module):
         settle = 0.0 if self.has_path else self.settle
         timing = dict(duration=n / self.fs, fs=self.fs, settle=settle)
         solver = dict(step_deg=self.step_deg, step_rpm=self.step_rpm, throw=False, checks=False)
-        model = dict(bearing_name=self.geometry, params=self.params)
+        model = dict(bearing=self.geometry, params=self.params)
         return simulate(defect, rpm=p.rpm, **model, **timing, **solver).signal[:n]
 
     def sensor_features(self, u: Array, housing: Array) -> Features:
@@ -356,7 +357,7 @@ def _interval_prior(x, fs, rpm, geometry, options: IdentifyOptions) -> dict:
     nan = jnp.asarray(math.nan)
     if not options.interval_prior:
         return {"interval_width": nan, "interval_sigma": jnp.asarray(1.0)}
-    iv = entry_exit_interval(x, fs, rpm, bearing_name=geometry)
+    iv = entry_exit_interval(x, fs, rpm, bearing=geometry)
     if not iv.resolved:
         return {"interval_width": nan, "interval_sigma": jnp.asarray(1.0)}
     sigma = math.hypot(iv.width_std_m, INTERVAL_RELATIVE_ERROR * iv.width_m)
@@ -394,7 +395,7 @@ class Evaluator(eqx.Module):
         fs,
         rpm,
         fault,
-        bearing_name,
+        bearing,
         params,
         bounds,
         weights,
@@ -406,7 +407,7 @@ class Evaluator(eqx.Module):
         """Check the recording and read its features (the arguments are `identify`'s); with
         `compile_starts`, the fit's programs compile meanwhile (`compile_ahead`, the starts
         ranked in batches of that many rows; not with a fitted transfer path)."""
-        geometry = bearing(bearing_name)
+        geometry = resolve_bearing(bearing)
         x = np.asarray(signal, dtype=np.float64)
         check_recording(x, fs, rpm, geometry, fault)
         n_window = min(int(round(options.window_seconds(fault, rpm, geometry) * fs)), x.size)

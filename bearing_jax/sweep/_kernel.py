@@ -65,7 +65,7 @@ def chunk_function(
             duration=duration,
             fs=fs,
             step_deg=step_deg,
-            bearing_name=geometry,
+            bearing=geometry,
             params=params,
             dtype=dtype,
             throw=False,  # one bad configuration must not end the sweep: see `finite`
