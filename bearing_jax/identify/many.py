@@ -11,7 +11,8 @@ rows depend on its own defect's columns (forward mode through its solver run, 2-
 on the path's (through the filter, outside the solver: `problem._simulate_through_path`). So the
 solver is never differentiated with respect to more than one recording's 2-3 parameters, however
 many recordings and modes there are: forward mode stays the cheaper mode at any size of the joint
-vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimise`). The
+vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimise`), started
+from each recording's fit alone (its own copy of the path free) and the median of their paths. The
 recordings' solver runs of one evaluation are dispatched together, recording i on device i
 modulo the device count, so with one host device per core (`bearing_jax.devices`) they run side
 by side.
@@ -159,7 +160,7 @@ def identify_many(
     rpms,
     *,
     fault: str,
-    bearing_name: BearingGeometry | str = "6205",
+    bearing: BearingGeometry | str = "6205",
     params: ModelParameters | None = None,
     bounds: Bounds | None = None,
     weights: LossWeights = LossWeights(),  # noqa: B008
@@ -170,7 +171,7 @@ def identify_many(
     Args:
         recordings: the recordings (1-D each, any units), of one sample rate `fs` (Hz).
         rpms: the shaft speed of each (rev/min), or one for all.
-        fault, bearing_name, params, bounds, weights: as `identify`'s.
+        fault, bearing, params, bounds, weights: as `identify`'s.
         options: as `identify`'s; its `transfer_path` is the path's structure (default: one
             mode), started from the median of the recordings' own starts unless it gives one.
     """
@@ -181,12 +182,12 @@ def identify_many(
     fs = float(fs)
     rpms = np.broadcast_to(np.asarray(rpms, dtype=float), (len(xs),))
     if bounds is None:
-        bounds = Bounds.for_bearing(bearing_name, fault)
+        bounds = Bounds.for_bearing(bearing, fault)
     fit = options.transfer_path or DEFAULT_PATH
     options = dataclasses.replace(options, transfer_path=fit)
     evaluators = [
         Evaluator.create(
-            x, fs, float(rpm), fault, bearing_name, params, bounds, weights, options, None
+            x, fs, float(rpm), fault, bearing, params, bounds, weights, options, None
         )  # fmt: skip
         for x, rpm in zip(xs, rpms, strict=True)
     ]
@@ -196,15 +197,26 @@ def identify_many(
     evaluators = tuple(evaluators)
     n_defect = bounds.n_params
     joint = _JointEvaluator(evaluators, n_defect, fit.n_params)
-    # Each recording's defect starts where its own loss is lowest, the path at its start.
-    firsts = []
+    # Each recording is first fitted alone (its defect from the start where its own loss is
+    # lowest, the path free from the shared start); the joint fit starts from those defects
+    # and from the median of their paths. Started from the starts' grid instead, one joint
+    # step that most recordings need is refused whenever it raises another's loss, and the
+    # widths of a dozen recordings stay near their starts (identify/same_rig.py).
+    firsts, paths = [], []
     for x, rpm, ev in zip(xs, rpms, evaluators, strict=True):
         starts = _starts(options, bounds, float(rpm))
         scan = _interval_scan(x, fs, float(rpm), ev.problem.geometry, bounds, options)
         starts = np.concatenate([starts, scan]) if len(scan) else starts
         rows = ev.with_path(starts)
-        firsts.append(starts[int(np.argmin(_start_losses(ev, rows, options)))])
-    u0 = np.concatenate([*firsts, evaluators[0].path_u0])
+        alone = rows[int(np.argmin(_start_losses(ev, rows, options)))]
+        if fit.fixed or len(xs) == 1:
+            firsts.append(alone[:n_defect])
+            continue
+        alone, _, _, _ = _minimise(ev, alone, options, None)
+        firsts.append(np.asarray(alone[:n_defect]))
+        paths.append(np.asarray(alone[n_defect:]))
+    path_u0 = np.median(np.stack(paths), axis=0) if paths else evaluators[0].path_u0
+    u0 = np.concatenate([*firsts, path_u0])
     u, ev, history, converged = _minimise(joint, u0, options, None)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     d = n_defect
