@@ -88,17 +88,27 @@ _CONTEXT_BINS = 50  # the local median's half-width, as `signal.prominence_db`'s
 _EXCLUDE_BINS = 3  # bins around the peak left out of it, as `signal.prominence_db`'s default
 
 
-@functools.partial(jax.jit, static_argnames=("n_bins",))
-def _local_medians(spectrum, n_bins: int):
+def _local_medians(spectrum, n_bins: int) -> np.ndarray:
     """For each peak bin k < `n_bins`, the local median `signal.prominence_db` divides by
     (the same window, shifted to stay inside the spectrum, without the DC bin and the bins
-    within `_EXCLUDE_BINS` of k): computed once per bin instead of once per line read."""
+    within `_EXCLUDE_BINS` of k): computed once per bin instead of once per line read.
+
+    In NumPy: the diagnosis is not differentiated, and XLA:CPU's sort of these thousands of
+    short rows took about 0.9 s per band where NumPy's takes a few milliseconds; the values
+    are the same (the same sort, the same two middle entries)."""
+    spectrum = np.asarray(spectrum)
     n = spectrum.shape[-1]
     width = min(2 * _CONTEXT_BINS + 1, n)
-    k = jnp.arange(n_bins)[:, None]
-    idx = jnp.clip(k - _CONTEXT_BINS, 0, n - width) + jnp.arange(width)[None, :]
-    keep = (jnp.abs(idx - k) > _EXCLUDE_BINS) & (idx > 0)
-    return jax.vmap(sg._masked_median)(spectrum[idx], keep)
+    k = np.arange(n_bins)[:, None]
+    idx = np.clip(k - _CONTEXT_BINS, 0, n - width) + np.arange(width)[None, :]
+    keep = (np.abs(idx - k) > _EXCLUDE_BINS) & (idx > 0)
+    # `signal._masked_median` row by row: excluded entries sorted to the end.
+    rows = np.sort(np.where(keep, spectrum[idx], np.inf), axis=-1)
+    m = keep.sum(axis=-1)
+    lo = np.maximum((m - 1) // 2, 0)[:, None]
+    hi = np.maximum(m // 2, 0)[:, None]
+    middle = 0.5 * (np.take_along_axis(rows, lo, -1) + np.take_along_axis(rows, hi, -1))[:, 0]
+    return np.where(m > 0, middle, 0.0)
 
 
 @jax.jit

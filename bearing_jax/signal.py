@@ -148,11 +148,15 @@ def bandpass(
     """
     x = jnp.asarray(x)
     n = x.shape[-1]
+    return jnp.fft.irfft(jnp.fft.rfft(x, axis=-1) * _band_gain(n, fs, f_lo, f_hi, edge_hz), n=n)
+
+
+def _band_gain(n: int, fs: ArrayLike, f_lo: ArrayLike, f_hi: ArrayLike, edge_hz) -> Array:
+    """`bandpass`'s gain at the `n // 2 + 1` frequencies of an `n`-sample rfft."""
     f = _rfft_freqs(n, fs)
     if edge_hz is None:
         edge_hz = 4.0 * jnp.asarray(fs) / n
-    gain = _raised_cosine_step(f, f_lo, edge_hz) * (1.0 - _raised_cosine_step(f, f_hi, edge_hz))
-    return jnp.fft.irfft(jnp.fft.rfft(x, axis=-1) * gain, n=n, axis=-1)
+    return _raised_cosine_step(f, f_lo, edge_hz) * (1.0 - _raised_cosine_step(f, f_hi, edge_hz))
 
 
 @jax.jit
@@ -163,10 +167,36 @@ def analytic_signal(x: ArrayLike) -> Array:
     kept, so `real(analytic_signal(x)) == x` and the imaginary part is the Hilbert transform.
     """
     x = jnp.asarray(x)
+    return _analytic_from_rfft(jnp.fft.rfft(x, axis=-1), x.shape[-1])
+
+
+def _analytic_from_rfft(spectrum: Array, n: int) -> Array:
+    """The analytic signal of the `n`-sample real signal whose rfft is `spectrum`: its
+    positive frequencies doubled (DC, and Nyquist for even `n`, kept), the negative ones zero,
+    one inverse FFT. A band-pass filter's gain applied to `spectrum` first gives the band's
+    analytic signal without transforming the band-passed signal back and forth."""
+    pad = [(0, 0)] * (spectrum.ndim - 1) + [(0, n - spectrum.shape[-1])]
+    return jnp.fft.ifft(jnp.pad(spectrum * _one_sided(n), pad), axis=-1)
+
+
+def _one_sided(n: int) -> np.ndarray:
+    """Weights of an `n`-sample rfft's bins that fold the negative frequencies onto the
+    positive ones: 2, except 1 at DC and (even `n`) at Nyquist."""
+    weights = np.full(n // 2 + 1, 2.0)
+    weights[0] = 1.0
+    if n % 2 == 0:
+        weights[-1] = 1.0
+    return weights
+
+
+def _band_analytic(x: Array, fs: ArrayLike, band, edge_hz) -> Array:
+    """`analytic_signal(bandpass(x, fs, *band, edge_hz=edge_hz))` (no band: of `x`), with one
+    forward and one inverse transform."""
     n = x.shape[-1]
-    h = [1.0] + [2.0] * ((n - 1) // 2) + ([1.0] if n % 2 == 0 else [])
-    h = jnp.asarray(h + [0.0] * (n - len(h)))
-    return jnp.fft.ifft(jnp.fft.fft(x, axis=-1) * h, axis=-1)
+    spectrum = jnp.fft.rfft(x, axis=-1)
+    if band is not None:
+        spectrum = spectrum * _band_gain(n, fs, band[0], band[1], edge_hz)
+    return _analytic_from_rfft(spectrum, n)
 
 
 @jax.jit
@@ -188,24 +218,12 @@ def _amplitude_spectrum(y: Array, fs: ArrayLike, window: str | None) -> tuple[Ar
     else:
         # Divide by the coherent gain sum(w), so a tone centred on a bin reads its amplitude.
         spec = jnp.fft.rfft(y * w, axis=-1) / jnp.sum(w)
-    # One-sided: fold the negative frequencies onto the positive ones (not DC, nor Nyquist).
-    fold = jnp.full(n // 2 + 1, 2.0).at[0].set(1.0)
-    if n % 2 == 0:
-        fold = fold.at[-1].set(1.0)
-    return _rfft_freqs(n, fs), _cabs(spec) * fold
-
-
-def _maybe_bandpass(x: Array, fs: ArrayLike, band, edge_hz) -> Array:
-    if band is None:
-        return x
-    f_lo, f_hi = band
-    return bandpass(x, fs, f_lo, f_hi, edge_hz=edge_hz)
+    return _rfft_freqs(n, fs), _cabs(spec) * _one_sided(n)
 
 
 @functools.partial(jax.jit, static_argnames=("window", "squared"))
 def _envelope_spectrum(x, fs, band, window, edge_hz, squared: bool) -> tuple[Array, Array]:
-    y = _maybe_bandpass(jnp.asarray(x), fs, band, edge_hz)
-    z = analytic_signal(y)
+    z = _band_analytic(jnp.asarray(x), fs, band, edge_hz)
     # The squared envelope is |z|**2 directly: no sqrt, so no gradient singularity.
     env = _abs2(z) if squared else _cabs(z)
     env = env - jnp.mean(env, axis=-1, keepdims=True)
@@ -266,8 +284,7 @@ def averaged_squared_envelope_spectrum(
     seg = n // int(n_segments)
     if seg < 4:
         raise ValueError(f"{n} samples are too few for {n_segments} segments")
-    y = _maybe_bandpass(x, fs, band, None)
-    env = _abs2(analytic_signal(y))
+    env = _abs2(_band_analytic(x, fs, band, None))
     hop = seg // 2
     pieces = _frames(env, hop * np.arange(2 * int(n_segments) - 1), seg)
     pieces = pieces - jnp.mean(pieces, axis=-1, keepdims=True)
