@@ -15,6 +15,7 @@ from bearing_jax.identify import (
     FitModel,
     IdentifyOptions,
     LossWeights,
+    expected_features,
     identify,
     residuals,
 )
@@ -26,6 +27,7 @@ from bearing_jax.identify.features import (
     line_frequencies,
     recording_features,
 )
+from bearing_jax.identify.loss import group_split
 from bearing_jax.identify.parameters import (
     JITTER_BOUNDS,
     JITTER_START,
@@ -81,9 +83,55 @@ def test_own_envelope_gain_keeps_the_spectrum_fit_of_a_matching_recording():
     assert float(own.envelope_gain) == pytest.approx(float(shared.gain), rel=1e-9)
 
 
+def test_group_split_names_the_group_the_model_misses():
+    # The recording is the model through a gain of 7 with its envelope lines 100 times higher:
+    # the split puts the loss where the ratios say the model misses, and sums to the loss.
+    model, recording = _model_and_recording(100.0)
+    split = group_split(recording, model)
+    first = residuals(recording, model, LossWeights())
+    reference = expected_features(recording, model, first.gain, first.noise)
+    total = float(residuals(recording, model, LossWeights(), reference).loss)
+    assert sum(split.losses.values()) == pytest.approx(total, rel=1e-9)
+    assert max(split.shares, key=split.shares.get) == "envelope_lines"
+    for group in ("bands", "raw_lines"):  # one common factor each: the shared gain's miss
+        ratios = split.ratios[group]
+        assert np.ptp(ratios) < 1e-9 * np.mean(ratios)
+    assert np.min(split.ratios["envelope_lines"]) > 5.0 * np.max(split.ratios["raw_lines"])
+    # A matching recording leaves every ratio at 1.
+    model, recording = _model_and_recording(1.0)
+    np.testing.assert_allclose(
+        np.concatenate(list(group_split(recording, model).ratios.values())), 1.0, rtol=1e-9
+    )
+
+
+def test_fitted_raw_coherence_takes_up_scattered_impacts_and_stays_at_most_one():
+    rng = np.random.default_rng(4)
+    bands, raw, env = rng.uniform(1, 10, 16), rng.uniform(1, 10, 24), rng.uniform(1, 10, 9)
+    model = _features(bands, raw, env)
+    fitted = LossWeights(raw_coherence="fitted")
+    # Impacts of scattered sizes: the raw lines hold 0.3 of the power that the bands and the
+    # envelope lines carry.
+    scattered = _features(7.0 * bands, 2.1 * raw, 7.0 * env)
+    out = residuals(scattered, model, fitted)
+    assert float(out.loss) < 1e-16
+    assert float(out.gain) == pytest.approx(7.0, rel=1e-9)
+    assert float(out.raw_coherence) == pytest.approx(0.3, rel=1e-9)
+    assert float(residuals(scattered, model, LossWeights()).loss) > 10.0
+    # Raw lines above the rest's gain are no coherence above 1: the shared fit, c = 1.
+    strong = _features(7.0 * bands, 20.0 * raw, 7.0 * env)
+    capped, shared = residuals(strong, model, fitted), residuals(strong, model, LossWeights())
+    np.testing.assert_allclose(capped.residuals, shared.residuals, rtol=1e-12)
+    assert float(capped.raw_coherence) == 1.0
+    # The prediction puts the raw lines at their own gain.
+    predicted = expected_features(scattered, model, out.gain, out.noise, out.raw_gain)
+    np.testing.assert_allclose(predicted.raw_lines, 2.1 * raw, rtol=1e-9)
+
+
 def test_envelope_gain_setting_is_checked():
     with pytest.raises(ValueError, match="envelope_gain"):
         LossWeights(envelope_gain="separate")
+    with pytest.raises(ValueError, match="raw_coherence"):
+        LossWeights(raw_coherence="partial")
 
 
 def _impulse_train(f0: float, seconds: float, jitter_s: float, seed: int) -> np.ndarray:

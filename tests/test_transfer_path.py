@@ -147,10 +147,12 @@ def test_identify_fits_a_resonance_it_is_not_told(resonant_recording, tmp_path):
     assert float(fit.path.frequencies_hz[0]) == pytest.approx(4200.0, rel=0.03)
     assert fit.history[-1] <= fit.history[0]
     assert "transfer_path" in fit.as_dict()
-    # The figure shows every fitted feature group beside the recording's, and the path.
+    # The figure shows every fitted feature group beside the recording's, with its part of the
+    # loss, and the path.
     from bearing_jax.plot.identify import plot_identification
 
     fig = plot_identification(fit, tmp_path / "fit.png")
     titles = [ax.get_title() for ax in fig.axes]
-    assert "Raw-spectrum lines" in titles and any("kHz" in t for t in titles)
+    assert any(t.startswith("Raw-spectrum lines (loss ") for t in titles)
+    assert any(t.startswith("Spectrum shape (loss ") and "kHz" in t for t in titles)
     assert (tmp_path / "fit.png").stat().st_size > 10_000

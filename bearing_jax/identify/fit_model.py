@@ -20,6 +20,7 @@ import equinox as eqx
 
 from ..geometry import BearingGeometry
 from ..model import ModelParameters, Resonator
+from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds
 from .transfer_path import TransferPathFit
@@ -48,6 +49,9 @@ class FitModel(eqx.Module):
             options then average every raw line over the windows
             (`IdentifyOptions.coherent_raw_lines` False), which the jitter's closed form
             describes, where a slipping recording's whole length smears them further.
+        raw_coherence: fit the share of the impacts' power that the raw lines hold (impacts
+            whose sizes scatter from pass to pass; `LossWeights.raw_coherence`), in closed
+            form with the gain: pass `weights=model.weights()` to `identify`.
     """
 
     profile: str = "flat"
@@ -55,6 +59,7 @@ class FitModel(eqx.Module):
     interval_prior: bool = False
     path: TransferPathFit | None = None
     jitter: bool = False
+    raw_coherence: bool = False
 
     @classmethod
     def simulator(cls) -> FitModel:
@@ -88,6 +93,11 @@ class FitModel(eqx.Module):
         with the jitter's box where the model fits it)."""
         return Bounds.for_bearing(geometry, fault, rpm_tolerance=rpm_tolerance, jitter=self.jitter)
 
+    def weights(self, **settings) -> LossWeights:
+        """`LossWeights(**settings)` with this model's raw-line coherence (`settings` override)."""
+        own = {"raw_coherence": "fitted" if self.raw_coherence else "full"}
+        return LossWeights(**{**own, **settings})
+
     def options(self, **settings) -> IdentifyOptions:
         """`IdentifyOptions(**settings)` with this model's profile, interval prior and transfer
         path, and the raw lines' read the jitter needs (any of them in `settings` overrides the
@@ -116,6 +126,8 @@ class FitModel(eqx.Module):
             parts.append("entry-exit interval prior")
         if self.jitter:
             parts.append("impact timing jitter fitted")
+        if self.raw_coherence:
+            parts.append("raw lines' coherence fitted")
         return ", ".join(parts)
 
 

@@ -35,6 +35,7 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 from jax.typing import ArrayLike
 
@@ -43,11 +44,12 @@ from .features import Features
 FLOOR = 1e-3
 MODEL_TOLERANCE = 0.02
 ENVELOPE_GAINS = ("shared", "own")
+RAW_COHERENCES = ("full", "fitted")
 
 
 class LossWeights(eqx.Module):
-    """Weights of the three feature groups in the loss, and whether the envelope lines take a
-    gain of their own.
+    """Weights of the three feature groups in the loss, whether the envelope lines take a
+    gain of their own, and whether the raw lines carry a fitted share of the impacts' power.
 
     With `envelope_gain="own"` the envelope lines are fitted with their own closed-form gain
     (no noise term: they are heights above the local floor), so only their pattern over the
@@ -56,12 +58,22 @@ class LossWeights(eqx.Module):
     are powers like the spectrum's, so a linear path scales them alike; their level against
     the spectrum's is what a model missing the recording's spectral shape cannot reproduce
     (measured on CWRU records: docs/identification.md, "Loss").
+
+    With `raw_coherence="fitted"` the raw lines are fitted at the gain times a coherence
+    c in (0, 1], solved in closed form with the gain: the share of the impacts' power that is
+    periodic. Impacts whose sizes scatter from one to the next (the balls' loads, the
+    lubricant film and debris vary from pass to pass) of mean m and mean square m^2 + s^2
+    put m^2 of it into the raw lines, while the bands (power means) and the squared
+    envelope's lines (its periodic mean, E[A^2]) keep all of it: c = m^2 / (m^2 + s^2), the
+    same at every harmonic (a timing jitter's loss of coherence grows with frequency instead,
+    `features.jittered`). c = 1 (`"full"`, the default) is the simulator's identical impacts.
     """
 
     bands: float = eqx.field(static=True, default=1.0)
     raw_lines: float = eqx.field(static=True, default=1.0)
     envelope_lines: float = eqx.field(static=True, default=1.0)
     envelope_gain: str = eqx.field(static=True, default="shared")
+    raw_coherence: str = eqx.field(static=True, default="full")
 
     def __check_init__(self):
         if self.envelope_gain not in ENVELOPE_GAINS:
@@ -69,20 +81,33 @@ class LossWeights(eqx.Module):
                 f"envelope_gain must be one of {', '.join(ENVELOPE_GAINS)}, got"
                 f" {self.envelope_gain!r}"
             )
+        if self.raw_coherence not in RAW_COHERENCES:
+            raise ValueError(
+                f"raw_coherence must be one of {', '.join(RAW_COHERENCES)}, got"
+                f" {self.raw_coherence!r}"
+            )
 
 
 class Residuals(eqx.Module):
     """Weighted relative residuals and the closed-form gain and noise level; `envelope_gain`
-    is the envelope lines' gain (`gain` unless `LossWeights.envelope_gain` is "own")."""
+    is the envelope lines' gain (`gain` unless `LossWeights.envelope_gain` is "own"),
+    `raw_gain` the raw lines' (`gain` times the fitted coherence where
+    `LossWeights.raw_coherence` is "fitted", else `gain`)."""
 
     residuals: Array
     gain: Array
     noise: Array
     envelope_gain: Array
+    raw_gain: Array
 
     @property
     def loss(self) -> Array:
         return jnp.sum(self.residuals**2)
+
+    @property
+    def raw_coherence(self) -> Array:
+        """The raw lines' coherence c = raw_gain / gain (1 unless fitted)."""
+        return self.raw_gain / jnp.where(self.gain > 0, self.gain, 1.0)
 
 
 def residuals(
@@ -96,32 +121,45 @@ def residuals(
     reference = recorded if reference is None else jax.lax.stop_gradient(reference)
     groups = zip(recorded.fitted(), simulated.fitted(), strict=True)
     group_w = (weights.bands, weights.raw_lines, weights.envelope_lines)
-    rec, sim, noise_sig, scale = [], [], [], []
+    wr, ws, wn = [], [], []
     for i, ((r, s), sigma, w) in enumerate(zip(groups, reference.sigmas(), group_w, strict=True)):
-        rec.append(r)
-        sim.append(s)
-        noise_sig.append(jnp.ones_like(r) if i == 0 else jnp.zeros_like(r))
         floor = FLOOR * jnp.mean(jnp.abs(r))
         # The tolerance at the recorded value, not the reference's (module docstring): taken
         # at the prediction, CWRU record 234's start loss was 1.5e6, and 2 of 12 CWRU fits
         # did not converge.
         error = jnp.sqrt(sigma**2 + (MODEL_TOLERANCE * r) ** 2 + floor**2)
-        scale.append(jnp.sqrt(w / r.shape[0]) / error)
-    own = weights.envelope_gain == "own"
-    n_shared = sum(g.shape[0] for g in rec[:2]) if own else None
-    rec, sim = jnp.concatenate(rec), jnp.concatenate(sim)
-    noise_sig, scale = jnp.concatenate(noise_sig), jnp.concatenate(scale)
-    if not own:
-        gain, noise = _gain_and_noise(scale * sim, scale * noise_sig, scale * rec)
-        res = scale * (rec - gain * sim - noise * noise_sig)
-        return Residuals(residuals=res, gain=gain, noise=noise, envelope_gain=gain)
-    head = slice(0, n_shared)
-    gain, noise = _gain_and_noise(*(scale[head] * v[head] for v in (sim, noise_sig, rec)))
-    tail = slice(n_shared, None)
-    env_gain = _gain(scale[tail] * sim[tail], scale[tail] * rec[tail])
-    model = jnp.concatenate([gain * sim[head] + noise * noise_sig[head], env_gain * sim[tail]])
+        scale = jnp.sqrt(w / r.shape[0]) / error
+        wr.append(scale * r)
+        ws.append(scale * s)
+        wn.append(scale if i == 0 else jnp.zeros_like(r))
+    own_env = weights.envelope_gain == "own"
+    # The groups fitted with the shared gain and noise level: the bands, the raw lines, the
+    # envelope lines unless they take their own gain.
+    shared = (0, 1) if own_env else (0, 1, 2)
+
+    def solve(idx):
+        return _gain_and_noise(*(jnp.concatenate([v[i] for i in idx]) for v in (ws, wn, wr)))
+
+    gain, noise = solve(shared)
+    raw_gain = gain
+    if weights.raw_coherence == "fitted":
+        # The raw lines at their own gain, capped at the shared one (c <= 1): where the free
+        # solution exceeds it, the constrained optimum lies on c = 1, the shared fit.
+        rest_gain, rest_noise = solve(tuple(i for i in shared if i != 1))
+        own_raw = _gain(ws[1], wr[1])
+        below = own_raw <= rest_gain
+        gain = jnp.where(below, rest_gain, gain)
+        noise = jnp.where(below, rest_noise, noise)
+        raw_gain = jnp.where(below, own_raw, gain)
+    env_gain = _gain(ws[2], wr[2]) if own_env else gain
+    gains = (gain, raw_gain, env_gain)
+    res = [wr[i] - gains[i] * ws[i] - (noise * wn[i] if i == 0 else 0.0) for i in range(3)]
     return Residuals(
-        residuals=scale * (rec - model), gain=gain, noise=noise, envelope_gain=env_gain
+        residuals=jnp.concatenate(res),
+        gain=gain,
+        noise=noise,
+        envelope_gain=env_gain,
+        raw_gain=raw_gain,
     )
 
 
@@ -145,11 +183,15 @@ def _gain_and_noise(ws: Array, wn: Array, wr: Array) -> tuple[Array, Array]:
 
 
 def expected_features(
-    recorded: Features, simulated: Features, gain: ArrayLike, noise: ArrayLike
+    recorded: Features,
+    simulated: Features,
+    gain: ArrayLike,
+    noise: ArrayLike,
+    raw_gain: ArrayLike | None = None,
 ) -> Features:
     """The recorded features as the model predicts them (`gain * simulated`, plus `noise` in
-    the bands: the `Residuals.gain` and `.noise` of a fit), with the standard errors a
-    recording would have there.
+    the bands, the raw lines at `raw_gain` where given: the `Residuals.gain`, `.noise` and
+    `.raw_gain` of a fit), with the standard errors a recording would have there.
 
     A band's relative error (set by its bin count, or its scatter over windows) is kept; a
     raw line's noise floor is recovered from its recorded height and error (error = h floor
@@ -157,7 +199,8 @@ def expected_features(
     error is its floor, which does not grow with the line, and is kept.
     """
     bands = gain * simulated.bands + noise
-    raw = jnp.maximum(gain * simulated.raw_lines, 0.0)
+    raw_gain = gain if raw_gain is None else raw_gain
+    raw = jnp.maximum(raw_gain * simulated.raw_lines, 0.0)
     envelope = gain * simulated.envelope_lines
     relative = recorded.bands_sigma / jnp.where(recorded.bands > 0, recorded.bands, 1.0)
     height = jnp.sqrt(2.0 * jnp.maximum(recorded.raw_lines, 0.0))
@@ -170,3 +213,54 @@ def expected_features(
         recorded,
         (bands, raw, envelope, relative * bands, raw_sigma),
     )
+
+
+GROUPS = ("bands", "raw_lines", "envelope_lines")
+"""The fitted feature groups, in the order of `Features.fitted` and of the residuals."""
+
+
+class GroupSplit(eqx.Module):
+    """Where a fit's misfit sits: per feature group (`GROUPS`), its part of the loss and each
+    entry's recorded value over the fitted model's prediction (`gain * simulated`, plus the
+    noise level in the bands; the envelope and raw lines at their own gains), and the raw
+    lines' coherence (`Residuals.raw_coherence`)."""
+
+    losses: dict[str, float]
+    ratios: dict[str, np.ndarray]
+    raw_coherence: float = 1.0
+
+    @property
+    def shares(self) -> dict[str, float]:
+        """Each group's fraction of the three groups' loss."""
+        total = sum(self.losses.values())
+        return {g: v / total if total > 0 else float("nan") for g, v in self.losses.items()}
+
+
+def group_split(
+    recorded: Features,
+    simulated: Features,
+    weights: LossWeights | None = None,
+    reference: Features | None = None,
+) -> GroupSplit:
+    """The loss of `recorded` against `simulated` split into its feature groups, with the
+    errors at the prediction (`expected_features`, as `identify` takes them at its estimate),
+    or at `reference` where given. Host-side numbers (not differentiated): a read-out of a
+    fit, e.g. `group_split(fit.recorded, fit.simulated)`."""
+    weights = LossWeights() if weights is None else weights
+    if reference is None:
+        first = residuals(recorded, simulated, weights)
+        reference = expected_features(recorded, simulated, first.gain, first.noise, first.raw_gain)
+    res = residuals(recorded, simulated, weights, reference)
+    sizes = [int(g.shape[0]) for g in recorded.fitted()]
+    parts = np.split(np.asarray(res.residuals), np.cumsum(sizes)[:-1])
+    gains = (res.gain, res.raw_gain, res.envelope_gain)
+    offsets = (res.noise, 0.0, 0.0)
+    ratios = {}
+    for name, r, s, a, b in zip(
+        GROUPS, recorded.fitted(), simulated.fitted(), gains, offsets, strict=True
+    ):
+        predicted = float(a) * np.asarray(s) + float(b)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratios[name] = np.asarray(r) / predicted
+    losses = {g: float(np.sum(p**2)) for g, p in zip(GROUPS, parts, strict=True)}
+    return GroupSplit(losses=losses, ratios=ratios, raw_coherence=float(res.raw_coherence))

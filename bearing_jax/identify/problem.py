@@ -186,7 +186,8 @@ class Simulation(eqx.Module):
 
 class Evaluation(eqx.Module):
     """The residuals at u, their Jacobian, the closed-form gain and noise, the features, and
-    the envelope lines' gain (`gain` unless `LossWeights.envelope_gain` is "own")."""
+    the envelope lines' and the raw lines' gains (`gain` unless `LossWeights` gives them
+    their own)."""
 
     jacobian: Array
     residuals: Array
@@ -194,10 +195,11 @@ class Evaluation(eqx.Module):
     noise: Array
     simulated: Features
     envelope_gain: Array
+    raw_gain: Array
 
     def predicted(self, recorded: Features) -> Features:
         """The recorded features as the model predicts them here (`loss.expected_features`)."""
-        return expected_features(recorded, self.simulated, self.gain, self.noise)
+        return expected_features(recorded, self.simulated, self.gain, self.noise, self.raw_gain)
 
 
 @eqx.filter_jit
@@ -247,7 +249,9 @@ def evaluate(
     _, along = jax.linearize(lambda f: problem.residuals(u, f, recorded, reference)[0], sim)
     through = jax.vmap(along, in_axes=-1, out_axes=-1)(simulation.jacobian)
     sim = problem.jittered(u, sim)
-    return Evaluation(direct + through, r, out.gain, out.noise, sim, out.envelope_gain)
+    return Evaluation(
+        direct + through, r, out.gain, out.noise, sim, out.envelope_gain, out.raw_gain
+    )
 
 
 @eqx.filter_jit

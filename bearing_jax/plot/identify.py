@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
+from ..identify.loss import LossWeights, group_split
+
 
 def plot_identification(result, path=None, *, dpi: int = 110) -> Figure:
     """Loss per iteration, and every fitted feature group of the recording beside the fitted
     simulation's (scaled by the fitted gain, with the fitted noise floor on the PSD bands): the
-    envelope lines, the raw-spectrum lines and the PSD bands; with a fitted transfer path, its
-    modes in the bands' title."""
+    envelope lines, the raw-spectrum lines and the PSD bands, each titled with its part of the
+    loss (`loss.group_split`); with a fitted transfer path, its modes in the bands' title."""
     fig = Figure(figsize=(10, 9), layout="constrained")
     fig.suptitle(
         f"Fit: width {result.width * 1e3:.3f} +- {result.width_std * 1e3:.3f} mm, "
@@ -24,6 +26,13 @@ def plot_identification(result, path=None, *, dpi: int = 110) -> Figure:
     ax.set_ylabel("loss")
     ax.set_title("Loss")
     rec, sim = result.recorded, result.simulated
+    own = "own" if result.envelope_gain != result.gain else "shared"
+    split = group_split(rec, sim, LossWeights(envelope_gain=own))
+    shares = split.shares
+
+    def part(group: str) -> str:
+        return f" (loss {split.losses[group]:.3g}, {100 * shares[group]:.0f} %)"
+
     ax = fig.add_subplot(grid[0, 1])
     k = np.arange(1, len(rec.envelope_lines) + 1)
     ax.bar(k - 0.2, np.asarray(rec.envelope_lines), 0.4, label="recording")
@@ -32,7 +41,7 @@ def plot_identification(result, path=None, *, dpi: int = 110) -> Figure:
     ax.bar(k + 0.2, fitted, 0.4, label="fitted model")
     ax.set_xlabel("envelope line (harmonics, then sidebands)")
     ax.set_ylabel("height (u^2)")
-    ax.set_title("Squared-envelope lines")
+    ax.set_title("Squared-envelope lines" + part("envelope_lines"))
     ax.legend()
     ax = fig.add_subplot(grid[1, :])
     k = np.arange(1, len(rec.raw_lines) + 1)
@@ -41,7 +50,7 @@ def plot_identification(result, path=None, *, dpi: int = 110) -> Figure:
     ax.semilogy(k, fitted, "s", mfc="none", label="fitted model")
     ax.set_xlabel("raw-spectrum line (harmonic of the fault frequency)")
     ax.set_ylabel("power (u^2)")
-    ax.set_title("Raw-spectrum lines")
+    ax.set_title("Raw-spectrum lines" + part("raw_lines"))
     ax.legend()
     ax = fig.add_subplot(grid[2, :])
     idx = np.arange(len(rec.bands))
@@ -51,7 +60,7 @@ def plot_identification(result, path=None, *, dpi: int = 110) -> Figure:
     ax.set_xlabel("log-spaced PSD band (low to 0.45 fs)")
     ax.set_ylabel("PSD (u^2/Hz)")
     path_fitted = result.path
-    title = "Spectrum shape"
+    title = "Spectrum shape" + part("bands")
     if path_fitted is not None:
         title += f" (transfer path: {path_fitted.describe()})"
     ax.set_title(title)
