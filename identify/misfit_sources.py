@@ -49,6 +49,7 @@ a message, when the data folder is absent.
 from __future__ import annotations
 
 import dataclasses
+import json
 import sys
 import time
 from pathlib import Path
@@ -137,22 +138,20 @@ def _result(fit, nominal: float, weights) -> dict:
     }
 
 
-def fit_model(coherence: bool, path_modes: int = 0) -> FitModel:
-    """The CWRU model, with the raw lines' coherence fitted where `coherence` and a transfer
-    path of `path_modes` modes fitted outside the ODE where positive."""
-    path = TransferPathFit(path_modes) if path_modes > 0 else None
-    return dataclasses.replace(FitModel.cwru(), raw_coherence=coherence, path=path)
+def fit_model(args) -> FitModel:
+    """The CWRU model, with the raw lines' coherence fitted where `--raw-coherence` and a
+    transfer path of `--path-modes` modes fitted outside the ODE where positive (with a direct
+    term where `--path-direct`)."""
+    path = TransferPathFit(args.path_modes, direct=args.path_direct) if args.path_modes else None
+    return dataclasses.replace(FitModel.cwru(), raw_coherence=args.raw_coherence, path=path)
 
 
-def cwru_case(
-    record: int, data_dir: Path, options: IdentifyOptions, coherence: bool, path_modes: int
-) -> dict:
+def cwru_case(record: int, data_dir: Path, options: IdentifyOptions, model: FitModel) -> dict:
     """Fit one CWRU record with the CWRU model and split its final loss."""
     entry = CWRU_CATALOG[record]
     rec = load_recording(data_dir / f"{record}.mat", channel="DE")
     found = diagnose(rec.signal, rec.fs, rec.rpm, bearing=BEARING)
     log(f"record {record}: {entry.fault} race, {rec.fs / 1e3:g} kHz, {found.rpm:.1f} rpm")
-    model = fit_model(coherence, path_modes)
     if rec.fs != FS:
         raise ValueError(f"record {record} is at {rec.fs:g} Hz, the study reads {FS:g} Hz")
     fit = _fit(rec.signal, rec.fs, found.rpm, entry.fault, model, model.options(**_budget(options)))
@@ -247,13 +246,10 @@ def complicate(name: str, fault: str, rng: np.random.Generator) -> np.ndarray:
     raise ValueError(f"unknown complication {name!r}")
 
 
-def synthetic_case(
-    name: str, fault: str, max_iterations: int, seed: int, coherence: bool, path_modes: int
-) -> dict:
+def synthetic_case(name: str, fault: str, max_iterations: int, seed: int, model: FitModel) -> dict:
     """Simulate one complicated recording, fit it from its truth, split the final loss."""
     log(f"{fault} race, {name}:")
     x = complicate(name, fault, np.random.default_rng([seed, COMPLICATIONS.index(name)]))
-    model = fit_model(coherence, path_modes)
     opts = model.options(start=(WIDTH, DEPTH), n_starts=1, max_iterations=max_iterations)
     fit = _fit(x, FS, RPM, fault, model, opts)
     out = {"case": name, "part": "synthetic", "fault": fault, "rpm": RPM, "nominal_width": WIDTH}
@@ -274,19 +270,30 @@ def _ratio_range(values: list[float]) -> str:
     return f"{lo:.2g} / {med:.2g} / {hi:.2g}"
 
 
-COLUMNS = ["case", "fault", "width mm (err %)", "loss", "share % bands / raw / env"]
+COLUMNS = ["case", "fault", "fitted", "width mm (err %)", "loss", "share % bands / raw / env"]
 COLUMNS += ["bands ratio min / med / max", "raw lines ratio", "envelope lines ratio"]
 
 
 def _row(r: dict) -> list[str]:
     if "error" in r:
-        return [r["case"], r["fault"], f"failed: {r['error'][:60]}"]
+        return [r["case"], r["fault"], r["fitted"], f"failed: {r['error'][:60]}"]
     width = f"{r['width_est'] * 1e3:.3f} ({r['width_err_pct']:+.0f})"
     if r.get("raw_coherence", 1.0) < 1.0:
         width += f", c {r['raw_coherence']:.2g}"
     loss = f"{r['loss']:.3g}" + ("" if r["converged"] else ", not converged")
     ratios = [_ratio_range(r["ratios"][g]) for g in GROUPS]
-    return [r["case"], r["fault"], width, loss, _shares(r), *ratios]
+    return [r["case"], r["fault"], r["fitted"], width, loss, _shares(r), *ratios]
+
+
+def fitted_label(settings: dict) -> str:
+    """The model a run fitted, in a few words: "cwru", with "+ 2-mode path", "+ coherence"."""
+    parts = ["cwru"]
+    if settings.get("path_modes"):
+        direct = "direct + " if settings.get("path_direct") else ""
+        parts.append(f"{direct}{settings['path_modes']}-mode path")
+    if settings.get("raw_coherence"):
+        parts.append("coherence")
+    return " + ".join(parts)
 
 
 def markdown(results: list[dict], settings: dict, info: dict) -> str:
@@ -296,7 +303,10 @@ def markdown(results: list[dict], settings: dict, info: dict) -> str:
         machine_line(info),
         "The loss at the fit's end split by feature group (share of the three groups' loss, the "
         "errors at the prediction) and each entry's recorded value over the fitted model's "
-        "prediction (min / median / max over the group). CWRU records: `FitModel.cwru()`, "
+        "prediction (min / median / max over the group). Fitted: `FitModel.cwru()`, with a "
+        "transfer path of that many modes fitted outside the ODE (`TransferPathFit`) or the raw "
+        "lines' coherence c fitted (`FitModel(raw_coherence=True)`) where the column says so. "
+        "CWRU records: "
         f"speed from the diagnosis, {settings['n_starts']} starts, at most "
         f"{settings['max_iterations']} iterations. Synthetic: the CWRU model's own recordings "
         f"(6205, {RPM:g} rpm, {FS / 1e3:g} kHz, {DURATION:g} s, {WIDTH * 1e3:g} mm x "
@@ -331,8 +341,33 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="fit a transfer path of this many modes outside the ODE too (default 0: none)",
     )
+    p.add_argument(
+        "--path-direct",
+        action="store_true",
+        help="give the --path-modes path a direct term (TransferPathFit(direct=True))",
+    )
+    p.add_argument(
+        "--tabulate",
+        type=Path,
+        nargs="+",
+        default=None,
+        help="rewrite the table from earlier runs' JSON files (in this order), fitting nothing",
+    )
     p.add_argument("--data", type=Path, default=CWRU_DIR, help="folder of the CWRU .mat files")
     args = p.parse_args(argv)
+    if args.tabulate:
+        runs = [json.loads(path.read_text()) for path in args.tabulate]
+        results = [
+            {**r, "fitted": r.get("fitted", fitted_label(run["settings"]))}
+            for run in runs
+            for r in run["results"]
+        ]
+        settings, info = runs[0]["settings"], runs[0]["machine"]
+        md = markdown(results, settings, info)
+        payload = {"machine": info, "settings": [run["settings"] for run in runs]}
+        write(args, "misfit_sources", md, {**payload, "results": results})
+        return 0
+    model = fit_model(args)
     quick = args.quick
     options = IdentifyOptions(
         n_starts=args.starts or (1 if quick else 5),
@@ -357,23 +392,13 @@ def main(argv: list[str] | None = None) -> int:
             if not (args.data / f"{record}.mat").is_file():
                 log(f"record {record}: absent, skipped")
                 continue
-            results.append(
-                cwru_case(record, args.data, options, args.raw_coherence, args.path_modes)
-            )
+            results.append(cwru_case(record, args.data, options, model))
     if args.part in ("synthetic", "both"):
         names = args.complications or (QUICK_COMPLICATIONS if quick else COMPLICATIONS)
         for fault in faults:
             for name in names:
-                results.append(
-                    synthetic_case(
-                        name,
-                        fault,
-                        synthetic_iterations,
-                        args.seed,
-                        args.raw_coherence,
-                        args.path_modes,
-                    )
-                )
+                case = synthetic_case(name, fault, synthetic_iterations, args.seed, model)
+                results.append(case)
     settings = {
         "n_starts": options.n_starts,
         "max_iterations": options.max_iterations,
@@ -381,9 +406,11 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "raw_coherence": args.raw_coherence,
         "path_modes": args.path_modes,
+        "path_direct": args.path_direct,
         "quick": quick,
         "total_seconds": time.perf_counter() - start,
     }
+    results = [{**r, "fitted": fitted_label(settings)} for r in results]
     md = markdown(results, settings, info)
     write(args, "misfit_sources", md, {"machine": info, "settings": settings, "results": results})
     return 0

@@ -83,6 +83,37 @@ def test_start_reads_the_modes_from_the_recordings_psd():
     assert tp.path_start(np.asarray(x), FS, 3, band_lo_hz=400.0).n_modes == 3
 
 
+def test_direct_path_can_be_flat_and_fits_every_gain():
+    # A direct term with modes of the least gain: the sensor reads the housing as it is, to
+    # within a tenth even at a lightly damped mode's resonance.
+    box = PathBox.around(
+        TransferPath(jnp.asarray([1500.0, 3800.0]), jnp.asarray([0.02, 0.03]),
+                     jnp.asarray([0.1, 0.2]), 1.0),
+        FS,
+    )  # fmt: skip
+    assert box.direct and TransferPathFit(2, direct=True).n_params == 6
+    v = jnp.asarray([0.0, 0.0, -8.0, -8.0, -8.0, -8.0])  # near the least damping and gains
+    flat = tp.path_from_unconstrained(v, box)
+    h = np.abs(np.asarray(flat.response(np.linspace(0.0, 0.45 * FS, 400))))
+    assert np.all(np.abs(h - 1.0) < 0.12)
+    assert flat.describe().startswith("direct; ")
+    start = tp.path_to_unconstrained(flat, box)
+    np.testing.assert_allclose(
+        tp.path_from_unconstrained(start, box).gains, flat.gains, rtol=1e-6
+    )  # fmt: skip
+    # The start reads each mode's gain against the direct term: white noise through the
+    # direct path and one mode of gain 0.5 at 2 % damping (a peak of 25 above the floor).
+    rng = np.random.default_rng(1)
+    truth = TransferPath(jnp.asarray([2500.0]), jnp.asarray([0.02]), jnp.asarray([0.5]), 1.0)
+    y = np.asarray(apply_path(jnp.asarray(rng.standard_normal(int(4 * FS))), FS, truth))
+    read = tp.path_start(y, FS, 1, band_lo_hz=400.0, direct=True)
+    assert float(read.direct) == 1.0
+    assert float(read.frequencies_hz[0]) == pytest.approx(2500.0, rel=0.02)
+    assert float(read.gains[0]) == pytest.approx(0.5, rel=0.5)
+    with pytest.raises(ValueError, match="direct"):
+        TransferPathFit(1, start=truth)
+
+
 @pytest.fixture(scope="module")
 def resonant_recording():
     """0.3 s at 12 kHz of an outer-race defect seen through a 4.2 kHz resonator the fit is

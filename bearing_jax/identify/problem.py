@@ -373,7 +373,9 @@ def _path_settings(x, fs, fit: TransferPathFit | None, spec: FeatureSpec, settle
     start (`path_u0`)."""
     if fit is None:
         return {"path_u0": np.zeros(0)}
-    start = fit.start if fit.start is not None else path_start(x, fs, fit.n_modes, spec.band_lo_hz)
+    start = fit.start
+    if start is None:
+        start = path_start(x, fs, fit.n_modes, spec.band_lo_hz, direct=fit.direct)
     out = {"n_settle": int(round(settle * fs))}
     if fit.fixed:
         return {**out, "path_fixed": start, "path_u0": np.zeros(0)}
@@ -455,7 +457,9 @@ class Evaluator(eqx.Module):
             w0, d0 = options.start
             u0 = to_unconstrained(w0, d0, bounds, rpm, rpm)
             housing = np.asarray(_housing_signal(jnp.concatenate([u0, path_u0]), problem))
-            start = path_start(x, fs, fit.n_modes, spec.band_lo_hz, housing[problem.n_settle :])
+            start = path_start(
+                x, fs, fit.n_modes, spec.band_lo_hz, housing[problem.n_settle :], fit.direct
+            )
             box = PathBox.around(start, fs)
             problem = eqx.tree_at(lambda q: q.path_box, problem, box)
             path_u0 = np.asarray(path_to_unconstrained(start, box))

@@ -46,6 +46,10 @@ from .parameters import _from_box, _to_box
 DAMPING_BOX = (0.005, 0.3)
 # The relative gains of modes after the first: four decades around equal gains.
 GAIN_BOX = (0.01, 100.0)
+# With a direct term (`TransferPathFit(direct=True)`), each mode's gain against it: from 1e-3,
+# where even a mode of the least damping (`DAMPING_BOX`, a peak of 1 / (2 z) = 100) changes
+# the response by a tenth at most, to 100.
+DIRECT_GAIN_BOX = (1e-3, 100.0)
 # Each mode's frequency is searched from 1/2 to 2 times its start (an octave either side of the
 # recording's PSD peak), within `FREQUENCY_LIMITS` of the sample rate.
 FREQUENCY_RANGE = (0.5, 2.0)
@@ -64,15 +68,20 @@ DEFAULT_START_DAMPING = 0.05
 
 
 class TransferPath(eqx.Module):
-    """A modal transfer path: modes of natural frequency (Hz), damping ratio and gain.
+    """A modal transfer path: modes of natural frequency (Hz), damping ratio and gain, and a
+    direct term.
 
     Attributes:
         frequencies_hz, damping_ratios, gains: one entry per mode, shape (n_modes,).
+        direct: the frequency-independent part of the response: 0 (the default) for a path
+            of modes alone; 1 for the housing's motion reaching the sensor as it is, the
+            modes adding to it (`TransferPathFit(direct=True)`).
     """
 
     frequencies_hz: Array
     damping_ratios: Array
     gains: Array
+    direct: ArrayLike = 0.0
 
     @property
     def n_modes(self) -> int:
@@ -85,15 +94,16 @@ class TransferPath(eqx.Module):
         z = jnp.asarray(self.damping_ratios)
         num = wk**2 + 2j * z * wk * w
         den = wk**2 - w**2 + 2j * z * wk * w
-        return jnp.sum(jnp.asarray(self.gains) * num / den, axis=-1)
+        return self.direct + jnp.sum(jnp.asarray(self.gains) * num / den, axis=-1)
 
     def describe(self) -> str:
         """In words, e.g. "3.48 kHz (zeta 0.052)" per mode, with the gains after the first."""
-        parts = []
+        direct = float(self.direct) != 0.0
+        parts = ["direct"] if direct else []
         for k in range(self.n_modes):
             f = float(self.frequencies_hz[k]) / 1e3
             z = float(self.damping_ratios[k])
-            gain = "" if k == 0 else f", gain {float(self.gains[k]):.3g}"
+            gain = "" if k == 0 and not direct else f", gain {float(self.gains[k]):.3g}"
             parts.append(f"{f:.3g} kHz (zeta {z:.2g}{gain})")
         return "; ".join(parts)
 
@@ -117,11 +127,15 @@ class TransferPathFit(eqx.Module):
         start: the path the fit starts from; None: read from the recording (`path_start`).
         fixed: hold the path at `start` (a path known from elsewhere, e.g. a hammer test)
             instead of fitting it.
+        direct: the housing's motion reaches the sensor directly too (`TransferPath.direct`
+            1), and every mode's gain against it is fitted (`DIRECT_GAIN_BOX`): a path that can
+            be flat, where the modes alone always put a resonance into the band.
     """
 
     n_modes: int = eqx.field(static=True, default=1)
     start: TransferPath | None = None
     fixed: bool = eqx.field(static=True, default=False)
+    direct: bool = eqx.field(static=True, default=False)
 
     def __check_init__(self):
         if self.n_modes < 1:
@@ -130,19 +144,26 @@ class TransferPathFit(eqx.Module):
             raise ValueError(f"the start has {self.start.n_modes} modes, the fit {self.n_modes}")
         if self.fixed and self.start is None:
             raise ValueError("a fixed transfer path needs its start")
+        if self.start is not None and (float(self.start.direct) != 0.0) != self.direct:
+            raise ValueError(f"the start's direct term must be {int(self.direct)}, as the fit's")
 
     @property
     def n_params(self) -> int:
-        """Fitted numbers: frequency and damping per mode, and the gains after the first."""
-        return 0 if self.fixed else 3 * self.n_modes - 1
+        """Fitted numbers: frequency and damping per mode, and the gains after the first (every
+        gain with a direct term)."""
+        if self.fixed:
+            return 0
+        return 3 * self.n_modes if self.direct else 3 * self.n_modes - 1
 
 
 class PathBox(eqx.Module):
-    """The box of a fitted path's parameters, from its start: (n_modes, 2) (lo, hi) arrays."""
+    """The box of a fitted path's parameters, from its start: (n_modes, 2) (lo, hi) arrays;
+    `direct`: the path has a direct term (every gain fitted, in `DIRECT_GAIN_BOX`)."""
 
     frequency: Array
     damping: Array
     gain: Array
+    direct: bool = eqx.field(static=True, default=False)
 
     @classmethod
     def around(cls, start: TransferPath, fs: float) -> PathBox:
@@ -151,36 +172,48 @@ class PathBox(eqx.Module):
         lo = np.clip(FREQUENCY_RANGE[0] * f, MIN_FREQUENCY_HZ, 0.9 * hi_limit)
         hi = np.clip(FREQUENCY_RANGE[1] * f, 1.1 * lo, hi_limit)
         n = f.size
+        direct = float(start.direct) != 0.0
         return cls(
             jnp.asarray(np.stack([lo, hi], axis=1)),
             jnp.asarray(np.tile(DAMPING_BOX, (n, 1))),
-            jnp.asarray(np.tile(GAIN_BOX, (n, 1))),
+            jnp.asarray(np.tile(DIRECT_GAIN_BOX if direct else GAIN_BOX, (n, 1))),
+            direct,
         )
 
 
 def path_from_unconstrained(v: Array, box: PathBox) -> TransferPath:
     """The path of unconstrained vector v (3 n - 1 entries: frequencies, dampings, the gains
-    after the first)."""
+    after the first; with a direct term 3 n, every gain)."""
     n = box.frequency.shape[0]
     freq = _to_box(v[:n], box.frequency[:, 0], box.frequency[:, 1])
     damp = _to_box(v[n : 2 * n], box.damping[:, 0], box.damping[:, 1])
+    if box.direct:
+        gains = _to_box(v[2 * n :], box.gain[:, 0], box.gain[:, 1])
+        return TransferPath(freq, damp, gains, jnp.ones((), v.dtype))
     rest = _to_box(v[2 * n :], box.gain[1:, 0], box.gain[1:, 1])
     gains = jnp.concatenate([jnp.ones((1,), v.dtype), rest])
     return TransferPath(freq, damp, gains)
 
 
 def path_to_unconstrained(path: TransferPath, box: PathBox) -> Array:
-    """The unconstrained vector of `path` in `box` (its inverse; the first gain is dropped)."""
+    """The unconstrained vector of `path` in `box` (its inverse; the first gain is dropped
+    unless the path has a direct term)."""
+    first = 0 if box.direct else 1
     parts = [
         _from_box(jnp.asarray(path.frequencies_hz), box.frequency[:, 0], box.frequency[:, 1]),
         _from_box(jnp.asarray(path.damping_ratios), box.damping[:, 0], box.damping[:, 1]),
-        _from_box(jnp.asarray(path.gains)[1:], box.gain[1:, 0], box.gain[1:, 1]),
+        _from_box(jnp.asarray(path.gains)[first:], box.gain[first:, 0], box.gain[first:, 1]),
     ]
     return jnp.concatenate(parts)
 
 
 def path_start(
-    x: np.ndarray, fs: float, n_modes: int, band_lo_hz: float, housing: np.ndarray | None = None
+    x: np.ndarray,
+    fs: float,
+    n_modes: int,
+    band_lo_hz: float,
+    housing: np.ndarray | None = None,
+    direct: bool = False,
 ) -> TransferPath:
     """A start read from recording `x`: the `n_modes` most prominent peaks between `band_lo_hz`
     and 0.45 fs (the band the features read) of its Welch PSD over the simulated `housing`
@@ -190,7 +223,11 @@ def path_start(
     Dividing by the model's own housing spectrum keeps the housing's modes, which the
     simulation already has, from being taken for the path's. A resonance raises the PSD by
     1 / (2 z)^2 at its peak, so a mode of gain g and damping z stands g^2 / (2 z)^2 above the
-    housing's spectrum. Fewer peaks than modes: the rest spread log-evenly across the band."""
+    housing's spectrum. Fewer peaks than modes: the rest spread log-evenly across the band.
+
+    With `direct` the path has a direct term (`TransferPath.direct` 1) and each gain is
+    against it: a peak standing a factor P above the ratio's median over the band (the
+    direct term's level) takes g = 2 z sqrt(P), clipped to `DIRECT_GAIN_BOX`."""
     x = np.asarray(x, dtype=float)
     n_seg = min(PSD_SEGMENT, x.size, x.size if housing is None else np.size(housing))
     f, p = scipy.signal.welch(x - x.mean(), fs, nperseg=n_seg)
@@ -228,8 +265,11 @@ def path_start(
         heights.extend([heights[0] if heights else 1.0] * missing)
     z = np.asarray(damps)
     amplitude = np.sqrt(np.asarray(heights)) * 2.0 * z  # g = sqrt(peak) * 2 z, up to a scale
+    freqs = jnp.asarray(np.asarray(freqs, dtype=float))
+    if direct:
+        level = np.sqrt(np.median(p))
+        gains = np.clip(amplitude / level, DIRECT_GAIN_BOX[0] * 1.01, DIRECT_GAIN_BOX[1] / 1.01)
+        return TransferPath(freqs, jnp.asarray(z), jnp.asarray(gains), 1.0)
     gains = np.clip(amplitude / amplitude[0], GAIN_BOX[0] * 1.01, GAIN_BOX[1] / 1.01)
     gains[0] = 1.0
-    return TransferPath(
-        jnp.asarray(np.asarray(freqs, dtype=float)), jnp.asarray(z), jnp.asarray(gains)
-    )
+    return TransferPath(freqs, jnp.asarray(z), jnp.asarray(gains))
