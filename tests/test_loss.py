@@ -127,6 +127,13 @@ def test_fitted_raw_coherence_takes_up_scattered_impacts_and_stays_at_most_one()
     np.testing.assert_allclose(predicted.raw_lines, 2.1 * raw, rtol=1e-9)
 
 
+def test_fit_model_with_raw_coherence_gives_its_weights():
+    model = dataclasses.replace(FitModel.cwru(), raw_coherence=True)
+    assert model.weights() == LossWeights(raw_coherence="fitted")
+    assert FitModel.cwru().weights() == LossWeights()
+    assert "coherence fitted" in model.description()
+
+
 def test_envelope_gain_setting_is_checked():
     with pytest.raises(ValueError, match="envelope_gain"):
         LossWeights(envelope_gain="separate")
