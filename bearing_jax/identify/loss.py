@@ -17,6 +17,12 @@ The envelope lines may take a gain of their own (`LossWeights(envelope_gain="own
 only their pattern enters the loss; measured on CWRU records it lowers the loss but frees a small
 defect's width (docs/identification.md), so one shared gain is the default.
 
+The raw lines may carry a fitted coherence c in (0, 1] (`LossWeights(raw_coherence="fitted")`):
+their gain is the shared one times c, the share of the impacts' power that is periodic where the
+impacts' sizes scatter from one to the next; solved in closed form with the gain. Opt-in.
+
+`group_split` reads a fit's loss per group and each feature's recorded over predicted value.
+
 The noise errors (a band's, which grows with the band; a line's, which grows with the line's
 height) are taken at a `reference`: by default the recorded values themselves, but then a
 feature that noise pushed down is weighted up, and one pushed up is weighted down, which
