@@ -186,7 +186,8 @@ class Simulation(eqx.Module):
 
 class Evaluation(eqx.Module):
     """The residuals at u, their Jacobian, the closed-form gain and noise, the features, and
-    the envelope lines' gain (`gain` unless `LossWeights.envelope_gain` is "own")."""
+    the envelope lines' and the raw lines' gains (`gain` unless `LossWeights` gives them
+    their own)."""
 
     jacobian: Array
     residuals: Array
@@ -194,10 +195,11 @@ class Evaluation(eqx.Module):
     noise: Array
     simulated: Features
     envelope_gain: Array
+    raw_gain: Array
 
     def predicted(self, recorded: Features) -> Features:
         """The recorded features as the model predicts them here (`loss.expected_features`)."""
-        return expected_features(recorded, self.simulated, self.gain, self.noise)
+        return expected_features(recorded, self.simulated, self.gain, self.noise, self.raw_gain)
 
 
 @eqx.filter_jit
@@ -247,7 +249,9 @@ def evaluate(
     _, along = jax.linearize(lambda f: problem.residuals(u, f, recorded, reference)[0], sim)
     through = jax.vmap(along, in_axes=-1, out_axes=-1)(simulation.jacobian)
     sim = problem.jittered(u, sim)
-    return Evaluation(direct + through, r, out.gain, out.noise, sim, out.envelope_gain)
+    return Evaluation(
+        direct + through, r, out.gain, out.noise, sim, out.envelope_gain, out.raw_gain
+    )
 
 
 @eqx.filter_jit
@@ -369,7 +373,9 @@ def _path_settings(x, fs, fit: TransferPathFit | None, spec: FeatureSpec, settle
     start (`path_u0`)."""
     if fit is None:
         return {"path_u0": np.zeros(0)}
-    start = fit.start if fit.start is not None else path_start(x, fs, fit.n_modes, spec.band_lo_hz)
+    start = fit.start
+    if start is None:
+        start = path_start(x, fs, fit.n_modes, spec.band_lo_hz, direct=fit.direct)
     out = {"n_settle": int(round(settle * fs))}
     if fit.fixed:
         return {**out, "path_fixed": start, "path_u0": np.zeros(0)}
@@ -451,7 +457,9 @@ class Evaluator(eqx.Module):
             w0, d0 = options.start
             u0 = to_unconstrained(w0, d0, bounds, rpm, rpm)
             housing = np.asarray(_housing_signal(jnp.concatenate([u0, path_u0]), problem))
-            start = path_start(x, fs, fit.n_modes, spec.band_lo_hz, housing[problem.n_settle :])
+            start = path_start(
+                x, fs, fit.n_modes, spec.band_lo_hz, housing[problem.n_settle :], fit.direct
+            )
             box = PathBox.around(start, fs)
             problem = eqx.tree_at(lambda q: q.path_box, problem, box)
             path_u0 = np.asarray(path_to_unconstrained(start, box))
