@@ -15,8 +15,9 @@ The recording's features are averaged over windows as long as the simulated one
 (`features.recording_features`), so model and recording are read alike; the evaluation is
 jitted once per recording shape (`problem`).
 
-Multi-start: the loss at several initial guesses is evaluated in vmapped batches of
-simulations and the fit starts from the best. The guesses are the default start, a spread
+Multi-start: the loss at several initial guesses is evaluated through the fit's own
+compiled programs, one solver run each, and the fit starts from the best (its run the fit's
+first). The guesses are the default start, a spread
 across the search box and, where the recording's entry-exit autocorrelation peaks at lags of
 defects wider than `SCAN_MIN_WIDTH` (a spall of millimetres), scans of widths around the
 highest few peaks (`_interval_scan`): a long defect's loss is a narrow valley in width (the
@@ -167,15 +168,19 @@ def identify(
     # The solver's programs compile in the background while the recording is read.
     evaluator = Evaluator.create(
         signal, fs, rpm, fault, bearing, params, bounds, weights, options, spec,
-        compile_starts=options.n_starts,
+        compile_in_background=True,
     )  # fmt: skip
     starts = _starts(options, bounds, rpm)
     scan = _interval_scan(signal, fs, rpm, evaluator.problem.geometry, bounds, options)
     starts = evaluator.with_path(np.concatenate([starts, scan]) if len(scan) else starts)
-    evaluator.wait_compiled("start_losses")
-    u = starts[int(np.argmin(_start_losses(evaluator, starts, options)))]
-    evaluator.wait_compiled("simulate")
-    u, ev, history, converged = _minimise(evaluator, u, options, progress)
+    evaluator.wait_compiled()
+    best, simulation = 0, None
+    if len(starts) > 1:
+        # Ranked through the fit's own programs; the best start's run is the fit's first.
+        losses, simulations = evaluator.losses(starts)
+        best = int(np.argmin(losses))
+        simulation = simulations[best]
+    u, ev, history, converged = _minimise(evaluator, starts[best], options, progress, simulation)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     own = np.asarray(u)[: bounds.n_params]
     laplace = laplace_std(J, r, u, bounds)
@@ -239,11 +244,13 @@ def result(
     )
 
 
-def _minimise(evaluator: Evaluator, u: np.ndarray, options: IdentifyOptions, progress):
-    """The fit loop from u: the final estimate, its evaluation, the loss history (one entry
-    per iteration after the start's) and whether the stopping rule was met."""
+def _minimise(evaluator: Evaluator, u: np.ndarray, options: IdentifyOptions, progress,
+              simulation=None):  # fmt: skip
+    """The fit loop from u (its solver run `simulation` where given): the final estimate, its
+    evaluation, the loss history (one entry per iteration after the start's) and whether the
+    stopping rule was met."""
     method = options.method
-    reference, ev, loss = evaluator.at_prediction(u)
+    reference, ev, loss = evaluator.at_prediction(u, simulation)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     if progress is not None:
         progress(0, loss)
@@ -357,15 +364,15 @@ def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) 
     (`ProfileStd`): the farther end of the interval where the loss stays within `threshold`
     of its value at u, as `uncertainty.profile_std`; inf where it reaches the box's edge.
 
-    The losses are forward runs with the errors at the recorded values, in the batches of
-    the fit's starts (`_start_losses`: no new compilation where the fit had several starts;
-    one by one through the compiled evaluation where it had one)."""
+    The losses are forward runs with the errors at the recorded values, in vmapped batches
+    of the fit's `n_starts` rows (`_batch_losses`; one by one through the compiled evaluation
+    where the fit had one start)."""
     u = np.asarray(u, dtype=float)
     bounds = evaluator.problem.bounds
     pieces = [profile_offsets(u, i, laplace[i], bounds, options.std.points) for i in range(2)]
     rows = np.concatenate([u[None, :]] + [rows for _, rows in pieces])
     if options.n_starts > 1:
-        losses = _start_losses(evaluator, rows, options)
+        losses = _batch_losses(evaluator, rows, options)
     else:
         losses = np.asarray([evaluator.evaluate(row, evaluator.recorded)[2] for row in rows])
     rises = losses[1:] - losses[0]
@@ -398,14 +405,21 @@ def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:
 
 
 def _start_losses(evaluator: Evaluator, starts: np.ndarray, options: IdentifyOptions):
-    """The loss at each start, in vmapped batches of `options.n_starts` rows (one compiled
-    shape however many starts the scan adds; the last batch padded with its first row)."""
+    """The loss at each start (`Evaluator.losses`: the fit's own compiled programs, one run
+    per start; none for a single start, which needs no ranking). `options` is the fit's."""
     if len(starts) == 1:
         return np.zeros(1)
-    size = max(min(options.n_starts, len(starts)), 1)
+    return evaluator.losses(starts)[0]
+
+
+def _batch_losses(evaluator: Evaluator, rows: np.ndarray, options: IdentifyOptions):
+    """The loss at each row, in vmapped batches of `options.n_starts` rows
+    (`Evaluator.start_losses`: one compiled shape however many rows; the last batch padded
+    with its first row)."""
+    size = max(min(options.n_starts, len(rows)), 1)
     losses = []
-    for lo in range(0, len(starts), size):
-        batch = starts[lo : lo + size]
+    for lo in range(0, len(rows), size):
+        batch = rows[lo : lo + size]
         padded = np.concatenate([batch, np.repeat(batch[:1], size - len(batch), axis=0)])
         losses.append(evaluator.start_losses(padded)[: len(batch)])
     return np.concatenate(losses)

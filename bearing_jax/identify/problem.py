@@ -17,6 +17,7 @@ carried through the RK4 steps.
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 from collections.abc import Callable
@@ -59,6 +60,39 @@ from .transfer_path import (
 )
 
 MIN_FAULT_PERIODS = 20
+# The fit's programs are compiled with XLA:CPU's elemental kernel emitters instead of its
+# MLIR fusion emitters (the default), which build a pass pipeline for every fused kernel:
+# the solver's Jacobian program compiled in 8.8 s of CPU instead of 13.2 s and ran as fast,
+# the recording's features in 5.6 s instead of 7.7 s, the residuals' program in 1.4 s
+# instead of 2.2 s, results the same to 4e-12 relative (measured on a 2-core x86 CPU,
+# benchmarks/README.md). Other platforms' compilers ignore the option.
+FIT_COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+
+
+class _FitProgram:
+    """`eqx.filter_jit(fn)`, compiled with `FIT_COMPILER_OPTIONS` where it is called at top
+    level (JAX takes compile options for a whole program only: inside a caller's trace, the
+    caller's program is the one compiled)."""
+
+    def __init__(self, fn: Callable):
+        self._own = eqx.filter_jit(fn, compiler_options=FIT_COMPILER_OPTIONS)
+        self._nested = eqx.filter_jit(fn)
+        functools.update_wrapper(self, fn)
+
+    def __call__(self, *args, **kwargs):
+        traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((args, kwargs)))
+        return (self._nested if traced else self._own)(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        """The top-level program's `lower` (`jax.jit`'s)."""
+        return self._own.lower(*args, **kwargs)
+
+
+def fit_jit(fn: Callable) -> Callable:
+    """`eqx.filter_jit(fn)` for the fit's programs: compiled with `FIT_COMPILER_OPTIONS`."""
+    return _FitProgram(fn)
+
+
 # The model-free interval width's systematic error: the read-out lands within about 10 % of
 # the width on the paper's flat model and on the CWRU records it resolves
 # (docs/identification.md).
@@ -200,7 +234,7 @@ class Evaluation(eqx.Module):
         return expected_features(recorded, self.simulated, self.gain, self.noise)
 
 
-@eqx.filter_jit
+@fit_jit
 def simulate_features(u: Array, problem: Problem) -> Simulation:
     """The expensive part of an evaluation: the solver run, differentiated in forward mode."""
 
@@ -234,7 +268,7 @@ def _simulate_through_path(u: Array, problem: Problem) -> Simulation:
     return Simulation(sim, jac)
 
 
-@eqx.filter_jit
+@fit_jit
 def evaluate(
     u: Array, simulation: Simulation, problem: Problem, recorded: Features, reference: Features
 ) -> Evaluation:
@@ -250,7 +284,7 @@ def evaluate(
     return Evaluation(direct + through, r, out.gain, out.noise, sim, out.envelope_gain)
 
 
-@eqx.filter_jit
+@fit_jit
 def start_losses(starts: Array, problem: Problem, recorded: Features) -> Array:
     """The loss at each row of `starts` (errors at the recorded values): one vmapped batch of
     simulations, split over the devices (every core where the host has one device per core:
@@ -268,12 +302,12 @@ def start_losses(starts: Array, problem: Problem, recorded: Features) -> Array:
     return shard_over_devices(losses, starts, (problem, recorded))
 
 
-_recording_features = eqx.filter_jit(recording_features)
+_recording_features = fit_jit(recording_features)
 # One compiled program, rather than one per operation of an eager call.
-_predicted = eqx.filter_jit(Evaluation.predicted)
+_predicted = fit_jit(Evaluation.predicted)
 
 
-@eqx.filter_jit
+@fit_jit
 def _housing_signal(u: Array, problem: Problem) -> Array:
     return problem.housing_signal(u)
 
@@ -284,49 +318,31 @@ def _zeros_like(shapes):
     return jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), shapes)
 
 
-def compile_ahead(problem: Problem, n_u: int, n_starts: int) -> Callable[[str], None]:
-    """Compile the fit's programs for `problem` in background threads, while the caller goes
-    on (reading the recording's features, its interval scan); returns `wait(name)`, which
-    blocks until program `name` ("start_losses" or "simulate") is compiled and re-raises what
-    its compilation raised.
+def compile_ahead(problem: Problem, n_u: int) -> Callable[[], None]:
+    """Compile the fit's programs for `problem` in a background thread, while the caller goes
+    on (reading the recording's features, its interval scan); returns `wait()`, which blocks
+    until they are compiled and re-raises what their compilation raised.
 
     XLA releases the GIL while it compiles, so the solver's Jacobian program (then the
-    residuals'), the start ranking's batch of `n_starts` rows (none where `n_starts` < 2)
-    and the caller's own compile side by side on a host of several cores; the calls that
-    follow find them in JAX's caches (the same functions, shapes and settings). `n_u` is the
-    fitted vector's length.
+    residuals') and the caller's own compile side by side on a host of several cores; the
+    calls that follow find them in JAX's caches (the same functions, shapes and settings).
+    `n_u` is the fitted vector's length.
     """
-    x64 = bool(jax.config.jax_enable_x64)  # the caller's scoped precision, for the threads
-    ranking, solver = Future(), Future()
+    x64 = bool(jax.config.jax_enable_x64)  # the caller's scoped precision, for the thread
+    compiled = Future()
 
-    def solver_programs():
+    def programs():
         with jax.enable_x64(x64):
             u = np.zeros(n_u)
             lowered = simulate_features.lower(u, problem)
-            shapes = jax.eval_shape(lambda v: simulate_features(v, problem), u)
-            simulation = _zeros_like(shapes)
-            if n_starts > 1:
-                _in_thread(ranking, start_ranking, simulation.features)
-            else:
-                ranking.set_result(None)
+            # The output's shapes from the lowering (eqx's `Lowered`): no second trace.
+            simulation = _zeros_like(lowered.postprocess(lowered.lowered.out_info))
             lowered.compile()
             f = simulation.features
             evaluate.lower(u, simulation, problem, f, f).compile()
 
-    def start_ranking(recorded):
-        with jax.enable_x64(x64):
-            start_losses.lower(np.zeros((n_starts, n_u)), problem, recorded).compile()
-
-    def or_ranking_fails():
-        try:
-            solver_programs()
-        except BaseException as e:
-            if not ranking.running() and not ranking.done():
-                ranking.set_exception(e)  # it never started: the same error for its waiter
-            raise
-
-    _in_thread(solver, or_ranking_fails)
-    return lambda name: (ranking if name == "start_losses" else solver).result()
+    _in_thread(compiled, programs)
+    return compiled.result
 
 
 def _in_thread(future: Future, fn, *args) -> None:
@@ -385,8 +401,8 @@ class Evaluator(eqx.Module):
     recorded: Features
     # The transfer path's start in unconstrained numbers (empty without a fitted path).
     path_u0: np.ndarray = eqx.field(default_factory=lambda: np.zeros(0))
-    # `compile_ahead`'s wait(name), or None where nothing compiles in the background.
-    compiling: Callable[[str], None] | None = eqx.field(static=True, default=None)
+    # `compile_ahead`'s wait(), or None where nothing compiles in the background.
+    compiling: Callable[[], None] | None = eqx.field(static=True, default=None)
 
     @classmethod
     def create(
@@ -402,11 +418,11 @@ class Evaluator(eqx.Module):
         options,
         spec,
         *,
-        compile_starts: int | None = None,
+        compile_in_background: bool = False,
     ) -> Evaluator:
         """Check the recording and read its features (the arguments are `identify`'s); with
-        `compile_starts`, the fit's programs compile meanwhile (`compile_ahead`, the starts
-        ranked in batches of that many rows; not with a fitted transfer path)."""
+        `compile_in_background`, the fit's programs compile meanwhile (`compile_ahead`; not
+        with a fitted transfer path)."""
         geometry = resolve_bearing(bearing)
         x = np.asarray(signal, dtype=np.float64)
         check_recording(x, fs, rpm, geometry, fault)
@@ -438,9 +454,8 @@ class Evaluator(eqx.Module):
             **path,
         )
         compiling = None
-        if compile_starts is not None and options.transfer_path is None:
-            n_u = bounds.n_params + path_u0.size
-            compiling = compile_ahead(problem, n_u, compile_starts)
+        if compile_in_background and options.transfer_path is None:
+            compiling = compile_ahead(problem, bounds.n_params + path_u0.size)
         samples = jnp.asarray(x)
         recorded = _recording_features(
             samples, fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
@@ -457,10 +472,10 @@ class Evaluator(eqx.Module):
             path_u0 = np.asarray(path_to_unconstrained(start, box))
         return cls(problem, recorded, path_u0, compiling)
 
-    def wait_compiled(self, name: str) -> None:
-        """Wait for program `name` of `compile_ahead` ("start_losses", "simulate"), if any."""
+    def wait_compiled(self) -> None:
+        """Wait for the programs of `compile_ahead`, if any."""
         if self.compiling is not None:
-            self.compiling(name)
+            self.compiling()
 
     def with_path_start(self, start: TransferPath) -> Evaluator:
         """This evaluator with its fitted path started at `start` (its box around it)."""
@@ -508,11 +523,24 @@ class Evaluator(eqx.Module):
         _, ev, loss = self.evaluate(u, reference, simulation)
         return reference, ev, loss
 
-    def at_prediction(self, u) -> tuple[Features, Evaluation, float]:
+    def at_prediction(
+        self, u, simulation: Simulation | None = None
+    ) -> tuple[Features, Evaluation, float]:
         """`reweighted` from a first evaluation at u with the errors at the recorded values,
-        which only fits the gain that the prediction needs (see `loss.expected_features`)."""
-        simulation, ev, _ = self.evaluate(u, self.recorded)
+        which only fits the gain that the prediction needs (see `loss.expected_features`);
+        from `simulation` (at u) where given."""
+        simulation, ev, _ = self.evaluate(u, self.recorded, simulation)
         return self.reweighted(u, simulation, ev)
+
+    def losses(self, rows: np.ndarray) -> tuple[np.ndarray, list[Simulation]]:
+        """The loss at each row of `rows` with the errors at the recorded values (non-finite
+        ones as inf) and the solver runs behind them: one run of the fit's own programs per
+        row (`simulate_features`, `evaluate`), which the fit compiles anyway, rather than
+        `start_losses`' batch, a program of its own."""
+        simulations = [self.simulate(row) for row in rows]  # dispatched before any is read
+        pairs = zip(rows, simulations, strict=True)
+        losses = [self.evaluate(row, self.recorded, sim)[2] for row, sim in pairs]
+        return np.asarray(losses), simulations
 
     def start_losses(self, starts: np.ndarray) -> np.ndarray:
         """The loss at each row of `starts`, non-finite ones as inf."""
