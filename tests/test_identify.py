@@ -340,6 +340,19 @@ def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypat
     assert (again.width, again.depth, again.loss) == (first.width, first.depth, first.loss)
 
 
+def test_fit_programs_run_at_top_level_and_inside_a_callers_jit():
+    # The fit's programs carry compile options of their own, which JAX takes for a whole
+    # program only: inside a caller's jit, grad or vmap they are part of the caller's program.
+    program = problem_module.fit_jit(lambda x, scale: jnp.sin(x) * scale)
+    x = jnp.linspace(0.0, 1.0, 5)
+    alone = program(x, 2.0)
+    nested = jax.jit(lambda y: program(y, 2.0))(x)
+    grad = jax.grad(lambda y: jnp.sum(program(y, 2.0)))(x)
+    assert np.array_equal(alone, nested)
+    np.testing.assert_allclose(grad, 2.0 * np.cos(np.asarray(x)), rtol=1e-12)
+    assert np.array_equal(program.lower(x, 2.0).compile()(x, 2.0), alone)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

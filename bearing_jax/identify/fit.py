@@ -120,9 +120,10 @@ def _update(method, max_iterations: int, direction, opt_state, u):
 
 
 def unconstrained(width, depth, bounds: Bounds, rpm: float) -> np.ndarray:
-    """`to_unconstrained(width, depth, bounds, rpm, rpm)` through one compiled program."""
-    rpm = jnp.asarray(rpm)
-    return np.asarray(_to_unconstrained(jnp.asarray(width), jnp.asarray(depth), bounds, rpm, rpm))
+    """`to_unconstrained(width, depth, bounds, rpm, rpm)` through one compiled program (the
+    numbers as float64 arrays, so that Python and NumPy floats share it)."""
+    width, depth, rpm = (jnp.asarray(np.float64(v)) for v in (width, depth, rpm))
+    return np.asarray(_to_unconstrained(width, depth, bounds, rpm, rpm))
 
 
 def physical(u, bounds: Bounds, rpm: float) -> DefectEstimate:

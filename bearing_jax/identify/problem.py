@@ -287,8 +287,9 @@ def evaluate(
 @fit_jit
 def start_losses(starts: Array, problem: Problem, recorded: Features) -> Array:
     """The loss at each row of `starts` (errors at the recorded values): one vmapped batch of
-    simulations, split over the devices (every core where the host has one device per core:
-    `bearing_jax.devices`)."""
+    forward simulations, split over the devices (every core where the host has one device per
+    core: `bearing_jax.devices`). A program of its own, for many rows (`ProfileStd`'s profile);
+    the fit ranks its starts through its own programs (`Evaluator.losses`)."""
 
     def losses(rows, shared):
         problem, recorded = shared
@@ -395,7 +396,7 @@ def _path_settings(x, fs, fit: TransferPathFit | None, spec: FeatureSpec, settle
 
 class Evaluator(eqx.Module):
     """One recording's fit problem and features, and the evaluations of the model against it
-    (`evaluate`, `at_prediction`, `start_losses`)."""
+    (`evaluate`, `at_prediction`, `losses`, `start_losses`)."""
 
     problem: Problem
     recorded: Features
