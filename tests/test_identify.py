@@ -315,8 +315,9 @@ def test_bootstrap_std_of_a_fit_is_never_below_its_laplace_std(recording):
 
 def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypatch):
     # A recording of the same length at another speed (same solver sub-step count) reuses the
-    # compiled evaluation: the simulator is not traced again. The first fit traces it only in
-    # the threads that compile its programs while the recording is read.
+    # compiled evaluation: the simulator is not traced again. The first fit traces it once, in
+    # the thread that compiles its programs while the recording is read: the starts are ranked
+    # through the fit's own Jacobian program, not a batched program of their own.
     traces, original = [], problem_module.simulate
 
     def counted(*args, **kwargs):
@@ -329,7 +330,7 @@ def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypat
     quick = IdentifyOptions(n_starts=3, max_iterations=2, interval_scan=0)
     first = identify(recording, FS, RPM, fault="outer", options=quick)
     n_first = len(traces)
-    assert n_first >= 1
+    assert n_first == 1
     assert all(name.startswith("bearing-jax-compile") for name in traces)
     second = identify(np.asarray(other.signal), FS, 1740.0, fault="outer", options=quick)
     assert len(traces) == n_first and second.iterations >= 1
@@ -337,6 +338,19 @@ def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypat
     again = identify(recording, FS, RPM, fault="outer", options=quick)
     assert len(traces) == n_first
     assert (again.width, again.depth, again.loss) == (first.width, first.depth, first.loss)
+
+
+def test_fit_programs_run_at_top_level_and_inside_a_callers_jit():
+    # The fit's programs carry compile options of their own, which JAX takes for a whole
+    # program only: inside a caller's jit, grad or vmap they are part of the caller's program.
+    program = problem_module.fit_jit(lambda x, scale: jnp.sin(x) * scale)
+    x = jnp.linspace(0.0, 1.0, 5)
+    alone = program(x, 2.0)
+    nested = jax.jit(lambda y: program(y, 2.0))(x)
+    grad = jax.grad(lambda y: jnp.sum(program(y, 2.0)))(x)
+    assert np.array_equal(alone, nested)
+    np.testing.assert_allclose(grad, 2.0 * np.cos(np.asarray(x)), rtol=1e-12)
+    assert np.array_equal(program.lower(x, 2.0).compile()(x, 2.0), alone)
 
 
 @pytest.mark.parametrize(
