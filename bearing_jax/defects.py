@@ -176,7 +176,12 @@ def ball_drop(
     r = ball_radius
     a = jnp.sqrt(jnp.asarray(offset) ** 2 + edge**2) - edge  # smooth |offset|
     s = jnp.minimum(smooth_max0(0.5 * width - a, edge), r)
-    return s**2 / (r + jnp.sqrt(jnp.maximum(r**2 - s**2, 0.0)))
+    # s = r (a ball deep inside a pit wider than itself, which rests on the floor): the root
+    # is 0 and, through the double where, so is its derivative (sqrt's at 0 is inf, and inf
+    # times the clamped s's zero derivative would be NaN).
+    q = r**2 - s**2
+    root = jnp.where(q > 0.0, jnp.sqrt(jnp.where(q > 0.0, q, 1.0)), 0.0)
+    return s**2 / (r + root)
 
 
 class _RaceDefect(AbstractDefect):

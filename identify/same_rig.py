@@ -63,8 +63,9 @@ SCALE_PROFILE = FitModel.rig().profile
 SCALE_SEED = 2024
 
 
-def _progress(iteration: int, loss: float) -> None:
-    log(f"    iteration {iteration}  loss {loss:.5g}")
+def _progress(recording: int | None, iteration: int, loss: float) -> None:
+    stage = "joint fit" if recording is None else f"recording {recording} alone"
+    log(f"    {stage}, iteration {iteration}  loss {loss:.5g}")
 
 
 def _row(name: str, fault: str, nominal: float, mode: str, fit) -> dict:
@@ -109,6 +110,7 @@ def cwru_part(sets: dict, n_starts: int, max_iterations: int) -> dict:
             [rpm for _, _, rpm in loaded],
             fault=fault,
             options=options,
+            progress=_progress,
         )
         for (record, _, _), fit in zip(loaded, joint.results, strict=True):
             nominal = CWRU_CATALOG[record].diameter_in * INCH
@@ -153,7 +155,8 @@ def scale_part(n: int, duration: float, n_starts: int, max_iterations: int) -> d
     log(f"simulated {n} recordings of {duration:g} s; fitting them together ...")
     model = FitModel.rig()
     options = model.options(n_starts=n_starts, max_iterations=max_iterations)
-    joint = identify_many(xs, SCALE_FS, [c["rpm"] for c in cases], fault="inner", options=options)
+    rpms = [c["rpm"] for c in cases]
+    joint = identify_many(xs, SCALE_FS, rpms, fault="inner", options=options, progress=_progress)
     rows = [
         _row(f"sim {k}", "inner", c["width_mm"] * 1e-3, "together", fit)
         for k, (c, fit) in enumerate(zip(cases, joint.results, strict=True))
@@ -169,6 +172,8 @@ def scale_part(n: int, duration: float, n_starts: int, max_iterations: int) -> d
             "converged": joint.converged,
             "iterations": joint.iterations,
             "seconds": joint.seconds,
+            "alone_seconds": joint.alone_seconds,
+            "joint_seconds": joint.joint_seconds,
         },
     }
 
@@ -247,7 +252,8 @@ def markdown(payload: dict) -> str:
             f"- The joint fit: path {j['path']}, loss {j['loss']:.4g}, "
             f"{'converged' if j['converged'] else 'NOT converged'} in {j['iterations']} "
             f"iterations, **{j['seconds']:.0f} s** for {j['recordings']} recordings "
-            f"(compilation included); widths within 10 % in "
+            f"(compilation included: the fits alone {j['alone_seconds']:.0f} s, the joint "
+            f"iterations {j['joint_seconds']:.0f} s); widths within 10 % in "
             f"{sum(e <= 10 for e in errors)} of {len(errors)}, median |error| "
             f"{statistics.median(errors):.1f} %.",
             "",

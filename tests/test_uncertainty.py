@@ -3,9 +3,12 @@ where the Laplace std under-covers."""
 
 import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from bearing_jax.defects import ball_drop
 from bearing_jax.identify import Bounds, IdentifyOptions
 from bearing_jax.identify.features import band_powers
 from bearing_jax.identify.fit import profile_losses
@@ -14,6 +17,8 @@ from bearing_jax.identify.uncertainty import (
     PROFILE_SIGMAS,
     ProfileStd,
     bootstrap_std,
+    dphysical_du,
+    joint_laplace_std,
     largest,
     noise_draws,
     profile_reach,
@@ -144,3 +149,65 @@ def test_profile_reach_takes_the_farthest_point_within_the_rise():
     assert profile_reach(offsets, np.zeros(5), 1.0) == math.inf
     assert profile_std(2e-6, 0.1, math.inf) == math.inf
     assert profile_std(2e-6, 0.1, 0.2) == pytest.approx(2e-6 * math.expm1(0.2) / 2.0)
+
+
+def _joint_jacobian(seed: int = 3, n_rec: int = 3, m: int = 40):
+    """A joint Jacobian of `n_rec` recordings: each one's rows touch its own (width, d_r)
+    columns and the two shared ones (the path's), the rest zero; residuals of unit scale."""
+    rng = np.random.default_rng(seed)
+    n = 2 * n_rec + 2
+    J = np.zeros((n_rec * m, n))
+    for k in range(n_rec):
+        J[k * m : (k + 1) * m, 2 * k : 2 * k + 2] = rng.normal(size=(m, 2))
+        J[k * m : (k + 1) * m, -2:] = rng.normal(size=(m, 2))
+    r = rng.normal(size=n_rec * m)
+    groups = [(slice(k * m, (k + 1) * m), [2 * k, 2 * k + 1]) for k in range(n_rec)]
+    u = rng.normal(scale=0.5, size=n)
+    return J, r, groups, u
+
+
+def test_joint_laplace_std_is_the_marginal_with_the_shared_columns_uncertainty():
+    J, r, groups, u = _joint_jacobian()
+    std = joint_laplace_std(J, r, groups, u, BOUNDS)
+    dp = dphysical_du
+    for k, (rows, cols) in enumerate(groups):
+        # Each recording's rows weighted by its own misfit: the full covariance's diagonal.
+        m = rows.stop - rows.start
+        s2 = np.sum(r[rows] ** 2) / (m - 2 - 2 * m / r.size)
+        w = np.ones(r.size)
+        for rows_j, _ in groups:
+            mj = rows_j.stop - rows_j.start
+            w[rows_j] = 1.0 / np.sqrt(np.sum(r[rows_j] ** 2) / (mj - 2 - 2 * mj / r.size))
+        cov = np.linalg.inv((J * w[:, None]).T @ (J * w[:, None]))
+        expected = np.sqrt(np.diag(cov)[cols]) * dp(u[cols], BOUNDS)[:, 1]
+        np.testing.assert_allclose(std[k], expected, rtol=1e-9)
+        # Wider than the std with the shared columns held (their uncertainty is in it).
+        held = np.linalg.inv((J[rows][:, cols]).T @ J[rows][:, cols] / s2)
+        assert np.all(std[k] > np.sqrt(np.diag(held)) * dp(u[cols], BOUNDS)[:, 1])
+
+
+def test_joint_laplace_std_keeps_each_recordings_std_its_own():
+    J, r, groups, u = _joint_jacobian()
+    # A d_r the data do not determine (a zero column: beyond the ball's reach) is inf, its
+    # width finite; a recording whose Jacobian is not finite leaves the others finite.
+    J[groups[0][0], 1] = 0.0
+    J[groups[2][0].start + 3, 4] = np.nan
+    std = joint_laplace_std(J, r, groups, u, BOUNDS)
+    assert math.isfinite(std[0][0]) and std[0][1] == math.inf
+    assert all(math.isfinite(s) for s in std[1] + std[2])
+    # A recording the model misfits (residuals 10x) gets the wider std, the others hardly move.
+    r_misfit = r.copy()
+    r_misfit[groups[1][0]] *= 10.0
+    again = joint_laplace_std(J, r_misfit, groups, u, BOUNDS)
+    assert again[1][0] > 5.0 * std[1][0]
+    assert again[2][0] == pytest.approx(std[2][0], rel=0.2)
+
+
+def test_ball_drop_has_a_finite_width_derivative_in_a_pit_wider_than_the_ball():
+    # A ball deep inside a pit wider than itself rests on the floor: the drop's derivative in
+    # width is 0 there, not NaN (a NaN there would make a joint fit's every std inf).
+    offsets = jnp.linspace(-5e-3, 5e-3, 11)
+    radius = 3.97e-3
+    d = jax.jacfwd(lambda w: ball_drop(offsets, w, radius, 5e-6))(9.8e-3)
+    assert np.all(np.isfinite(np.asarray(d)))
+    assert float(ball_drop(jnp.zeros(()), 9.8e-3, radius, 5e-6)) == pytest.approx(radius)

@@ -316,16 +316,27 @@ def _run_same_rig(args: argparse.Namespace) -> int:
         f" model, one transfer path shared) ...",
         quiet=args.quiet,
     )
-    joint = identify_many(
-        [rec.signal for rec, _, _ in loaded],
-        rates.pop(),
-        [rpm for _, rpm, _ in loaded],
-        fault=args.fault,
-        bearing=loaded[0][2],
-        params=model.params,
-        bounds=model.bounds(loaded[0][2], args.fault),
-        options=model.options(**settings),
-    )
+    n, budget = len(files), max(args.max_iterations, 1)
+    with common.ProgressBar("compiling, evaluating the starts", enabled=not args.quiet) as bar:
+
+        def report(recording: int | None, iteration: int, loss: float) -> None:
+            # Each fit alone and the joint one get an equal share of the bar.
+            stage = n if recording is None else recording
+            name = "joint fit" if recording is None else f"recording {recording + 1}/{n} alone"
+            bar.label = f"{name}, iteration {iteration}/{args.max_iterations}, loss {loss:.4g}"
+            bar((stage + min(iteration, budget) / budget) / (n + 1))
+
+        joint = identify_many(
+            [rec.signal for rec, _, _ in loaded],
+            rates.pop(),
+            [rpm for _, rpm, _ in loaded],
+            fault=args.fault,
+            bearing=loaded[0][2],
+            params=model.params,
+            bounds=model.bounds(loaded[0][2], args.fault),
+            options=model.options(**settings),
+            progress=report,
+        )
     outs = [{"file": f, **r.as_dict()} for f, r in zip(files, joint.results, strict=True)]
     if args.json:
         common.print_json({"recordings": outs, "loss": joint.loss, "converged": joint.converged})

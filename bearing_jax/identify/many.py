@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
@@ -58,7 +59,7 @@ from .uncertainty import (
     ProfileStd,
     bootstrap_method,
     bootstrap_std,
-    laplace_std,
+    joint_laplace_std,
     largest,
     residual_variance,
 )
@@ -73,7 +74,10 @@ class JointIdentification(eqx.Module):
     Attributes:
         results: one `Identification` per recording, in order (its `loss` its own share).
         path: the shared transfer path at the optimum.
-        loss: the joint loss. converged, iterations, seconds: of the joint fit.
+        loss: the joint loss. converged, iterations, seconds: of the joint fit (seconds: the
+            whole call).
+        alone_seconds: the part of `seconds` the recordings' fits alone took (their starts
+            included); joint_seconds: the joint fit's iterations.
     """
 
     results: list[Identification]
@@ -82,6 +86,8 @@ class JointIdentification(eqx.Module):
     converged: bool
     iterations: int
     seconds: float
+    alone_seconds: float = 0.0
+    joint_seconds: float = 0.0
 
 
 class _JointEvaluation(eqx.Module):
@@ -165,6 +171,7 @@ def identify_many(
     bounds: Bounds | None = None,
     weights: LossWeights = LossWeights(),  # noqa: B008
     options: IdentifyOptions = IdentifyOptions(),  # noqa: B008
+    progress: Callable[[int | None, int, float], None] | None = None,
 ) -> JointIdentification:
     """Fit several recordings of one rig together: one transfer path shared, one defect each.
 
@@ -174,6 +181,9 @@ def identify_many(
         fault, bearing, params, bounds, weights: as `identify`'s.
         options: as `identify`'s; its `transfer_path` is the path's structure (default: one
             mode), started from the median of the recordings' own starts unless it gives one.
+        progress: called as progress(recording, iteration, loss) after each iteration
+            (iteration 0: the start chosen): `recording` the index of the recording being
+            fitted alone, then None for the joint fit (loss: the joint one).
     """
     t_start = time.perf_counter()
     xs = [np.asarray(x, dtype=np.float64) for x in recordings]
@@ -203,24 +213,36 @@ def identify_many(
     # step that most recordings need is refused whenever it raises another's loss, and the
     # widths of a dozen recordings stay near their starts (identify/same_rig.py).
     firsts, paths = [], []
-    for x, rpm, ev in zip(xs, rpms, evaluators, strict=True):
+    for k, (x, rpm, ev) in enumerate(zip(xs, rpms, evaluators, strict=True)):
         starts = _starts(options, bounds, float(rpm))
         scan = _interval_scan(x, fs, float(rpm), ev.problem.geometry, bounds, options)
         starts = np.concatenate([starts, scan]) if len(scan) else starts
         rows = ev.with_path(starts)
-        alone = rows[int(np.argmin(_start_losses(ev, rows, options)))]
+        losses = _start_losses(ev, rows, options)
+        alone = rows[int(np.argmin(losses))]
         if fit.fixed or len(xs) == 1:
+            if progress is not None:
+                progress(k, 0, float(np.min(losses)))
             firsts.append(alone[:n_defect])
             continue
-        alone, _, _, _ = _minimise(ev, alone, options, None)
+        alone, _, _, _ = _minimise(ev, alone, options, _for(progress, k))
         firsts.append(np.asarray(alone[:n_defect]))
         paths.append(np.asarray(alone[n_defect:]))
+    t_joint = time.perf_counter()
     path_u0 = np.median(np.stack(paths), axis=0) if paths else evaluators[0].path_u0
     u0 = np.concatenate([*firsts, path_u0])
-    u, ev, history, converged = _minimise(joint, u0, options, None)
+    u, ev, history, converged = _minimise(joint, u0, options, _for(progress, None))
+    t_std = time.perf_counter()
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     d = n_defect
     path = evaluators[0].problem.path(jnp.asarray(joint.split(u)[0]))
+    # Each recording's residuals are its rows of the joint ones, in turn.
+    ends = np.cumsum([np.size(part.residuals) for part in ev.parts])
+    groups = [
+        (slice(end - np.size(part.residuals), end), list(range(i * d, (i + 1) * d)))
+        for i, (part, end) in enumerate(zip(ev.parts, ends, strict=True))
+    ]
+    laplaces = joint_laplace_std(J, r, groups, u, bounds)
     landings = None
     if bootstrap_method(options.std) is not None:
         u = np.asarray(u)
@@ -234,13 +256,11 @@ def identify_many(
     threshold = PROFILE_SIGMAS**2 * residual_variance(r, len(u))
     results = []
     for i, (e, part, rpm) in enumerate(zip(evaluators, ev.parts, rpms, strict=True)):
-        mine = list(range(i * d, (i + 1) * d))
-        # This recording's defect first, then everything else: its marginal std.
-        order = mine + [k for k in range(J.shape[1]) if k not in mine]
-        laplace = laplace_std(J[:, order], r, u[order], bounds)
+        mine = groups[i][1]
+        laplace = laplaces[i]
         parts = {"laplace": laplace}
         if landings is not None:
-            parts["bootstrap"] = bootstrap_std(landings[:, order], u[order], bounds, laplace)
+            parts["bootstrap"] = bootstrap_std(landings[:, mine], u[mine], bounds, laplace)
         if isinstance(options.std, ProfileStd):
             # Along this recording's own parameters the others' residuals stay as they are:
             # its own loss is the joint loss's change.
@@ -259,4 +279,13 @@ def identify_many(
         converged=bool(converged and np.isfinite(history[-1])),
         iterations=len(history) - 1,
         seconds=time.perf_counter() - t_start,
+        alone_seconds=t_joint - t_start,
+        joint_seconds=t_std - t_joint,
     )
+
+
+def _for(progress, recording: int | None):
+    """`identify`'s progress(iteration, loss) callback feeding `identify_many`'s."""
+    if progress is None:
+        return None
+    return lambda iteration, loss: progress(recording, iteration, loss)

@@ -74,6 +74,72 @@ def laplace_std(J: np.ndarray, r: np.ndarray, u: np.ndarray, bounds: Bounds) -> 
     return out[0], out[1]
 
 
+def joint_laplace_std(
+    J: np.ndarray, r: np.ndarray, groups, u: np.ndarray, bounds: Bounds
+) -> list[tuple[float, float]]:
+    """Laplace std of width and depth (m) of each recording of a joint fit, each the marginal
+    over every other column (the shared path's and the other recordings' defects).
+
+    `groups[k]` is recording k's (rows, columns): its residuals' rows of J and its defect's
+    columns (width and d_r first). Each recording's rows are weighted by its own misfit
+    variance (`residual_variance` of its residuals, its defect and its share of the shared
+    columns counted as its parameters), so a recording the model misfits gets the wider std
+    and moves the shared path less. Rows whose residual or Jacobian is not finite carry no
+    information and are left out, so one recording's non-finite Jacobian leaves the others'
+    std finite. The marginal precision of recording k's columns M is the Schur complement
+    A_MM - A_MO A_OO^+ A_OM of A = J^T J (columns scaled to unit norm, so the eigenvalue
+    cut-off `DETERMINED_EIGENVALUE` is free of their units), A_OO^+ its inverse on its
+    determined eigen-directions; a parameter with a share above `UNDETERMINED_SHARE` in an
+    undetermined direction of that complement, or whose column is zero (d_r beyond the
+    ball's reach), is inf.
+    """
+    J, r, u = (np.asarray(a, dtype=float) for a in (J, r, u))
+    finite = np.all(np.isfinite(J), axis=1) & np.isfinite(r)
+    n_shared = J.shape[1] - sum(len(columns) for _, columns in groups)
+    weight = np.zeros(r.size)
+    for rows, columns in groups:
+        mine = np.zeros(r.size, dtype=bool)
+        mine[rows] = True
+        mine &= finite
+        m = int(mine.sum())
+        if m:
+            dof = max(m - len(columns) - n_shared * m / max(int(finite.sum()), 1), 1.0)
+            s2 = max(float(np.sum(r[mine] ** 2)) / dof, 1.0 / m)
+            weight[mine] = 1.0 / math.sqrt(s2)
+    Jw = np.where(finite[:, None], J, 0.0) * weight[:, None]
+    scale = np.linalg.norm(Jw, axis=0)
+    live = scale > 0
+    Jn = np.where(live, Jw / np.where(live, scale, 1.0), 0.0)
+    A = Jn.T @ Jn
+    out = []
+    for _, columns in groups:
+        cols = np.asarray(columns)
+        others = np.setdiff1d(np.flatnonzero(live), cols)
+        a_oo = A[np.ix_(others, others)]
+        a_mo = A[np.ix_(cols, others)]
+        schur = A[np.ix_(cols, cols)] - a_mo @ _determined_inverse(a_oo) @ a_mo.T
+        eigval, eigvec = np.linalg.eigh(schur)
+        determined = eigval > DETERMINED_EIGENVALUE  # A's diagonal is 1
+        cov = (eigvec[:, determined] / eigval[determined]) @ eigvec[:, determined].T
+        undetermined = np.any(np.abs(eigvec[:, ~determined]) > UNDETERMINED_SHARE, axis=1)
+        dp = dphysical_du(u[cols], bounds)[:, 1]
+        std = []
+        for i in range(2):
+            dead = not live[cols[i]] or undetermined[i] or cov[i, i] <= 0
+            std.append(math.inf if dead else float(math.sqrt(cov[i, i]) / scale[cols[i]] * dp[i]))
+        out.append((std[0], std[1]))
+    return out
+
+
+def _determined_inverse(a: np.ndarray) -> np.ndarray:
+    """The inverse of symmetric `a` on its determined eigen-directions (`laplace_std`'s)."""
+    if a.size == 0:
+        return a
+    eigval, eigvec = np.linalg.eigh(a)
+    keep = eigval > DETERMINED_EIGENVALUE * max(float(eigval.max()), 1e-300)
+    return (eigvec[:, keep] / eigval[keep]) @ eigvec[:, keep].T
+
+
 def residual_variance(r: np.ndarray, n_params: int) -> float:
     """The Laplace std's s^2: the residuals are already divided by their expected errors (with
     the group weights spread over the entries), so sum(r^2) per degree of freedom is the
