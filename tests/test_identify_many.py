@@ -3,59 +3,118 @@
 
 import json
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import bearing_jax as bj
 from bearing_jax.cli import main
-from bearing_jax.identify import IdentifyOptions, TransferPathFit, identify_many
+from bearing_jax.identify import BootstrapStd, IdentifyOptions, TransferPathFit, identify_many
+from bearing_jax.identify.many import recording_weights
+from bearing_jax.identify.transfer_path import TransferPath, apply_path
 
-FS, RPM = 12_000.0, 1750.0
-# Tiny recordings and budgets: the test checks the joint fit's plumbing, not its accuracy.
-SETTINGS = dict(n_starts=2, max_iterations=4, interval_scan=0, sim_duration=0.1)
+FS = 12_000.0
+# Recordings the fit's model reproduces: the defect's housing signal through a one-mode path,
+# 20 dB of sensor noise. The rig's two (one width, two d_r and speeds) and one of another rig.
+RIG_PATH, OTHER_PATH = (4200.0, 0.04), (2200.0, 0.04)
+CASES = [
+    (0.5e-3, 3e-6, 1750.0, RIG_PATH),
+    (0.5e-3, 6e-6, 1790.0, RIG_PATH),
+    (0.6e-3, 4e-6, 1750.0, OTHER_PATH),
+]
+# Tiny windows and budgets, one start (at the rig's width, the path near the rig's): the test
+# checks the joint fit's plumbing and std, not the search.
+SETTINGS = dict(
+    n_starts=1, max_iterations=6, interval_scan=0, sim_duration=0.1, start=(0.5e-3, 4e-6)
+)
+PATH_START = TransferPath(jnp.asarray([4000.0]), jnp.asarray([0.05]), jnp.asarray([1.0]))
 
 
-def _recording(width_mm: float, resonator_hz: float) -> np.ndarray:
-    """0.25 s of an outer-race defect seen through a light resonator (the path exactly a mode)."""
-    resonator = bj.Resonator(frequency_hz=resonator_hz, damping_ratio=0.04, mass=0.01)
-    defect = bj.OuterRaceDefect(width=width_mm * 1e-3, depth=4e-6)
-    params = bj.ModelParameters(resonator=resonator)
-    return np.asarray(bj.simulate(defect, rpm=RPM, duration=0.25, fs=FS, params=params).signal)
+def _recording(width: float, depth: float, rpm: float, mode, seed: int) -> np.ndarray:
+    """0.25 s of an outer-race defect through the one-mode path `mode` (Hz, damping ratio)."""
+    path = TransferPath(jnp.asarray([mode[0]]), jnp.asarray([mode[1]]), jnp.asarray([1.0]))
+    defect = bj.OuterRaceDefect(width=width, depth=depth)
+    x = apply_path(bj.simulate(defect, rpm=rpm, duration=0.25, fs=FS).signal, FS, path)
+    return np.asarray(bj.add_sensor_noise(x, snr_db=20.0, seed=seed))
 
 
 @pytest.fixture(scope="module")
 def rig_recordings():
-    # Two recordings of one rig (4.2 kHz) and one of another (2.2 kHz).
-    return [_recording(0.4, 4200.0), _recording(0.8, 4200.0), _recording(0.6, 2200.0)]
+    return [_recording(*case, seed=k) for k, case in enumerate(CASES)]
 
 
-def test_one_path_shared_and_a_recording_of_another_rig_stands_out(rig_recordings):
-    options = IdentifyOptions(transfer_path=TransferPathFit(1), **SETTINGS)
-    joint = identify_many(rig_recordings, FS, RPM, fault="outer", options=options)
+@pytest.fixture(scope="module")
+def joint(rig_recordings):
+    reports = []
+    # The bootstrap std: the noise's scatter and bias at the fit (the Laplace std alone
+    # under-covers at 20 dB, identify/README.md).
+    path = TransferPathFit(1, start=PATH_START)
+    options = IdentifyOptions(transfer_path=path, std=BootstrapStd(draws=8), **SETTINGS)
+    rpms = [case[2] for case in CASES]
+    fit = identify_many(
+        rig_recordings, FS, rpms, fault="outer", options=options,
+        progress=lambda *report: reports.append(report),
+    )  # fmt: skip
+    return fit, reports
+
+
+def test_one_path_shared_and_a_recording_of_another_rig_stands_out(joint):
+    joint, _ = joint
     assert len(joint.results) == 3
     # One path: the rig the most recordings share.
-    assert float(joint.path.frequencies_hz[0]) == pytest.approx(4200.0, rel=0.05)
+    assert float(joint.path.frequencies_hz[0]) == pytest.approx(RIG_PATH[0], rel=0.05)
     for result in joint.results:
         assert result.path is joint.path
-        assert np.isfinite(result.width) and result.width_std > 0
     same, other = [r.loss for r in joint.results[:2]], joint.results[2].loss
-    # The recording of another rig is the one the shared path follows worst (its own loss).
+    # The recording of another rig is the one the shared path follows worst (its own loss),
+    # and its warnings say so.
     assert other > max(same)
+    assert any("does not reproduce" in w for w in joint.results[2].warnings())
     assert joint.loss == pytest.approx(sum(r.loss for r in joint.results), rel=1e-6)
+
+
+def test_widths_the_joint_data_determine_get_a_finite_std_that_covers_the_truth(joint):
+    joint, _ = joint
+    # The std is the marginal over the shared path and the other recordings' defects.
+    for result, (width, *_) in zip(joint.results[:2], CASES[:2], strict=True):
+        assert 0 < result.std_parts["laplace"][0] <= result.width_std < np.inf
+        assert abs(result.width - width) < 3 * result.width_std, (result.width, result.std_parts)
+
+
+def test_progress_reports_each_fit_alone_then_the_joint_fit(joint):
+    joint, reports = joint
+    stages = [recording for recording, _, _ in reports]
+    assert stages == sorted(stages, key=lambda s: len(CASES) if s is None else s)
+    assert {s for s, i, _ in reports if i == 0} == {0, 1, 2, None}
+    # The joint fit's loss: the recordings' own losses, weighted (`recording_weights`).
+    losses = np.asarray([r.loss for r in joint.results])
+    weighted = float(np.sum(recording_weights(losses) * losses))
+    assert reports[-1][2] == pytest.approx(weighted, rel=1e-9)
 
 
 def test_cli_same_rig_fits_files_together(tmp_path, capsys, rig_recordings):
     paths = []
     for k, x in enumerate(rig_recordings[:2]):
         paths.append(tmp_path / f"r{k}.npz")
-        np.savez(paths[-1], signal=x, fs=FS, rpm=RPM)
+        np.savez(paths[-1], signal=x, fs=FS, rpm=CASES[k][2])
     files = [str(p) for p in paths]
     argv = ["identify", *files, "--fault", "outer", "--force", "--starts", "2"]
     # Several files without --same-rig: refused with a message.
     assert main(argv) == 2
     assert "--same-rig" in capsys.readouterr().err
-    code = main([*argv, "--same-rig", "--max-iterations", "2", "--json", "-q"])
-    out = json.loads(capsys.readouterr().out)
+    code = main([*argv, "--same-rig", "--max-iterations", "2", "--json"])
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)  # stdout: one JSON value, the progress on stderr
     assert code in (0, 1)
+    assert "recording 1/2 alone, iteration" in captured.err
+    assert "joint fit, iteration" in captured.err
     assert [r["file"] for r in out["recordings"]] == files
     assert all("transfer_path" in r for r in out["recordings"])
+
+
+def test_recording_weights_keep_a_misfit_recording_from_outweighing_the_rest():
+    # Fitted as well as the median or better: 1; worse: the median over its loss.
+    weights = recording_weights([2.0, 3.0, 3.0, 400.0, np.inf])
+    np.testing.assert_allclose(weights, [1.0, 1.0, 1.0, 3.0 / 400.0, 1.0])
+    # The weighted misfit of the odd one is the median loss (3), not a hundred times it.
+    assert weights[3] * 400.0 == pytest.approx(3.0)

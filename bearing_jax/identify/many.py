@@ -12,17 +12,21 @@ on the path's (through the filter, outside the solver: `problem._simulate_throug
 solver is never differentiated with respect to more than one recording's 2-3 parameters, however
 many recordings and modes there are: forward mode stays the cheaper mode at any size of the joint
 vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimise`), started
-from each recording's fit alone (its own copy of the path free) and the median of their paths. The
-recordings' solver runs of one evaluation are dispatched together, recording i on device i
-modulo the device count, so with one host device per core (`bearing_jax.devices`) they run side
-by side.
+from each recording's fit alone (its own copy of the path free) and the median of their paths.
+The joint loss weights each recording's loss by `recording_weights` (renewed after each
+accepted step), so a recording fitted much worse than the median one, such as one of another
+rig, does not bend the path the others share. The recordings' solver runs of one evaluation are
+dispatched together, recording i on device i modulo the device count, so with one host device
+per core (`bearing_jax.devices`) they run side by side.
 
-Each recording's result carries its own loss (its residuals' sum of squares), so a recording of
-another rig, which the shared path cannot follow, shows up with a misfit warning of its own; its
-std is the joint fit's (the path's uncertainty included): with `BootstrapStd` every recording
-gets its noise draws at once and each draw is read by one joint Gauss-Newton step, so the shared
-path's scatter enters every recording's std; with `ProfileStd` each recording's loss is read
-along its own width and d_r, the path held at the joint estimate.
+Each recording's result carries its own loss (its residuals' sum of squares, unweighted), so a
+recording of another rig, which the shared path cannot follow, shows up with a misfit warning of
+its own. Its Laplace std is the joint fit's marginal (`uncertainty.joint_laplace_std`: the shared
+path's and the other defects' uncertainty included, its rows weighted by its own misfit, so the
+misfit widens its own std and no other's); with `BootstrapStd` every recording gets its noise
+draws at once and each draw is read by one joint Gauss-Newton step, so the shared path's scatter
+enters every recording's std; with `ProfileStd` each recording's loss is read along its own
+width and d_r, the path held at the joint estimate, within its own misfit's 2-std rise.
 """
 
 from __future__ import annotations
@@ -74,8 +78,9 @@ class JointIdentification(eqx.Module):
     Attributes:
         results: one `Identification` per recording, in order (its `loss` its own share).
         path: the shared transfer path at the optimum.
-        loss: the joint loss. converged, iterations, seconds: of the joint fit (seconds: the
-            whole call).
+        loss: the sum of the recordings' own losses. converged, iterations, seconds: of the
+            joint fit (seconds: the whole call; its loss history, in the results, is of the
+            weighted joint loss, `recording_weights`).
         alone_seconds: the part of `seconds` the recordings' fits alone took (their starts
             included); joint_seconds: the joint fit's iterations.
     """
@@ -94,10 +99,30 @@ class _JointEvaluation(eqx.Module):
     jacobian: np.ndarray
     residuals: np.ndarray
     parts: tuple
+    weights: np.ndarray
+
+
+def recording_weights(losses) -> np.ndarray:
+    """Each recording's weight in the joint loss, from its own loss at the prediction: 1 for
+    a recording fitted as well as the median one or better, median / loss for one fitted worse
+    (the misfit variance's reciprocal relative to the median's: a recording of another rig,
+    which the shared path cannot follow, then pulls on the path no harder than a typical
+    recording, instead of by its misfit squared). A loss that is not finite keeps weight 1."""
+    losses = np.asarray(losses, dtype=float)
+    finite = np.isfinite(losses) & (losses > 0)
+    if not np.any(finite):
+        return np.ones(losses.size)
+    median = float(np.median(losses[finite]))
+    return np.where(finite, np.minimum(1.0, median / np.where(finite, losses, 1.0)), 1.0)
 
 
 class _JointEvaluator(eqx.Module):
-    """The recordings' evaluators behind the interface `fit._minimise` calls."""
+    """The recordings' evaluators behind the interface `fit._minimise` calls.
+
+    The joint loss is the recordings' losses weighted by `recording_weights`. The weights
+    travel with the noise errors' reference (the reference is (references, weights)), so a
+    step is judged with the weights it started from and both are renewed after an accepted
+    step (iteratively reweighted least squares, as the errors are)."""
 
     evaluators: tuple[Evaluator, ...]
     n_defect: int = eqx.field(static=True)
@@ -109,17 +134,18 @@ class _JointEvaluator(eqx.Module):
         d = self.n_defect
         return [np.concatenate([u[i * d : (i + 1) * d], path]) for i in range(len(self.evaluators))]
 
-    def _assemble(self, parts) -> _JointEvaluation:
+    def _assemble(self, parts, weights) -> _JointEvaluation:
+        """The joint Jacobian and residuals: recording i's rows scaled by sqrt(weights[i])."""
         d, n = self.n_defect, len(self.evaluators)
-        blocks = []
-        for i, ev in enumerate(parts):
+        blocks, rs = [], []
+        for i, (ev, w) in enumerate(zip(parts, np.sqrt(weights), strict=True)):
             J = np.asarray(ev.jacobian)
             block = np.zeros((J.shape[0], n * d + self.n_path))
-            block[:, i * d : (i + 1) * d] = J[:, :d]
-            block[:, n * d :] = J[:, d:]
+            block[:, i * d : (i + 1) * d] = w * J[:, :d]
+            block[:, n * d :] = w * J[:, d:]
             blocks.append(block)
-        r = np.concatenate([np.asarray(ev.residuals) for ev in parts])
-        return _JointEvaluation(np.concatenate(blocks), r, tuple(parts))
+            rs.append(w * np.asarray(ev.residuals))
+        return _JointEvaluation(np.concatenate(blocks), np.concatenate(rs), tuple(parts), weights)
 
     def simulate(self, u) -> tuple:
         """Every recording's solver run at u, recording i on device i mod the device count:
@@ -129,22 +155,28 @@ class _JointEvaluator(eqx.Module):
         return tuple(e.simulate(ui, devices[i % len(devices)]) for i, (e, ui) in parts)
 
     def evaluate(self, u, reference, simulation=None):
+        references, weights = reference
         simulation = simulation or self.simulate(u)
-        inputs = zip(self.evaluators, self.split(u), reference, simulation, strict=True)
+        inputs = zip(self.evaluators, self.split(u), references, simulation, strict=True)
         out = [e.evaluate(ui, ref, sim) for e, ui, ref, sim in inputs]
         sims, evs, losses = zip(*out, strict=True)
-        return tuple(sims), self._assemble(evs), float(sum(losses))
+        return tuple(sims), self._assemble(evs, weights), _weighted(losses, weights)
 
     def reweighted(self, u, simulation, ev):
         inputs = zip(self.evaluators, self.split(u), simulation, ev.parts, strict=True)
         out = [e.reweighted(ui, sim, part) for e, ui, sim, part in inputs]
         refs, evs, losses = zip(*out, strict=True)
-        return tuple(refs), self._assemble(evs), float(sum(losses))
+        weights = recording_weights(losses)
+        return (tuple(refs), weights), self._assemble(evs, weights), _weighted(losses, weights)
 
     def at_prediction(self, u):
         recorded = tuple(e.recorded for e in self.evaluators)
-        simulation, ev, _ = self.evaluate(u, recorded)
+        simulation, ev, _ = self.evaluate(u, (recorded, np.ones(len(self.evaluators))))
         return self.reweighted(u, simulation, ev)
+
+
+def _weighted(losses, weights) -> float:
+    return float(np.sum(np.asarray(weights) * np.asarray(losses)))
 
 
 def shared_path_start(starts: list[TransferPath]) -> TransferPath:
@@ -248,12 +280,11 @@ def identify_many(
         u = np.asarray(u)
 
         def assemble(parts):
-            whole = joint._assemble(parts)
+            whole = joint._assemble(parts, ev.weights)
             return np.asarray(whole.jacobian), np.asarray(whole.residuals), u
 
         lengths = [x.size for x in xs]
         landings = bootstrap_landings(evaluators, joint.split(u), lengths, options, assemble)
-    threshold = PROFILE_SIGMAS**2 * residual_variance(r, len(u))
     results = []
     for i, (e, part, rpm) in enumerate(zip(evaluators, ev.parts, rpms, strict=True)):
         mine = groups[i][1]
@@ -265,6 +296,7 @@ def identify_many(
             # Along this recording's own parameters the others' residuals stay as they are:
             # its own loss is the joint loss's change.
             ui = joint.split(u)[i]
+            threshold = PROFILE_SIGMAS**2 * residual_variance(np.asarray(part.residuals), d)
             parts["profile"] = profile_losses(e, ui, laplace, threshold, options)
         std = largest(parts)
         loss = float(np.sum(np.asarray(part.residuals) ** 2))
@@ -275,7 +307,7 @@ def identify_many(
     return JointIdentification(
         results=results,
         path=path,
-        loss=history[-1],
+        loss=float(sum(result.loss for result in results)),
         converged=bool(converged and np.isfinite(history[-1])),
         iterations=len(history) - 1,
         seconds=time.perf_counter() - t_start,
