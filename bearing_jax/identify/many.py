@@ -307,7 +307,7 @@ def identify_many(
     return JointIdentification(
         results=results,
         path=path,
-        loss=float(sum(result.loss for result in results)),
+        loss=float(sum(one.loss for one in results)),
         converged=bool(converged and np.isfinite(history[-1])),
         iterations=len(history) - 1,
         seconds=time.perf_counter() - t_start,
