@@ -116,13 +116,21 @@ def recording_weights(losses) -> np.ndarray:
     return np.where(finite, np.minimum(1.0, median / np.where(finite, losses, 1.0)), 1.0)
 
 
+class _JointReference(eqx.Module):
+    """The joint fit's reference: each recording's noise errors' reference and its weight."""
+
+    references: tuple
+    weights: np.ndarray
+
+
 class _JointEvaluator(eqx.Module):
     """The recordings' evaluators behind the interface `fit._minimise` calls.
 
     The joint loss is the recordings' losses weighted by `recording_weights`. The weights
-    travel with the noise errors' reference (the reference is (references, weights)), so a
-    step is judged with the weights it started from and both are renewed after an accepted
-    step (iteratively reweighted least squares, as the errors are)."""
+    travel with the noise errors' reference (`_JointReference`), so a step is judged with the
+    weights it started from and both are renewed after an accepted step (iteratively
+    reweighted least squares, as the errors are). A plain tuple of references weights every
+    recording 1."""
 
     evaluators: tuple[Evaluator, ...]
     n_defect: int = eqx.field(static=True)
@@ -155,7 +163,9 @@ class _JointEvaluator(eqx.Module):
         return tuple(e.simulate(ui, devices[i % len(devices)]) for i, (e, ui) in parts)
 
     def evaluate(self, u, reference, simulation=None):
-        references, weights = reference
+        if not isinstance(reference, _JointReference):
+            reference = _JointReference(tuple(reference), np.ones(len(self.evaluators)))
+        references, weights = reference.references, reference.weights
         simulation = simulation or self.simulate(u)
         inputs = zip(self.evaluators, self.split(u), references, simulation, strict=True)
         out = [e.evaluate(ui, ref, sim) for e, ui, ref, sim in inputs]
@@ -167,11 +177,12 @@ class _JointEvaluator(eqx.Module):
         out = [e.reweighted(ui, sim, part) for e, ui, sim, part in inputs]
         refs, evs, losses = zip(*out, strict=True)
         weights = recording_weights(losses)
-        return (tuple(refs), weights), self._assemble(evs, weights), _weighted(losses, weights)
+        reference = _JointReference(tuple(refs), weights)
+        return reference, self._assemble(evs, weights), _weighted(losses, weights)
 
     def at_prediction(self, u):
         recorded = tuple(e.recorded for e in self.evaluators)
-        simulation, ev, _ = self.evaluate(u, (recorded, np.ones(len(self.evaluators))))
+        simulation, ev, _ = self.evaluate(u, recorded)
         return self.reweighted(u, simulation, ev)
 
 
