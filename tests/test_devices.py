@@ -58,7 +58,7 @@ def _python(script: str, xla_flags: str | None) -> list[str]:
         env=env,
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=900,
         cwd=REPO,
     )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]

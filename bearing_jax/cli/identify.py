@@ -208,6 +208,7 @@ def _fit(args, recording, rpm: float, geometry, model: FitModel):
             bearing=geometry,
             params=model.params,
             bounds=model.bounds(geometry, args.fault),
+            weights=model.weights(),
             options=model.options(**settings),
             progress=report,
         )
@@ -334,6 +335,7 @@ def _run_same_rig(args: argparse.Namespace) -> int:
             bearing=loaded[0][2],
             params=model.params,
             bounds=model.bounds(loaded[0][2], args.fault),
+            weights=model.weights(),
             options=model.options(**settings),
             progress=report,
         )

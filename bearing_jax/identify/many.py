@@ -199,7 +199,9 @@ def shared_path_start(starts: list[TransferPath]) -> TransferPath:
         values = np.stack([np.asarray(getattr(s, name)) for s in starts])
         return jnp.asarray(np.median(values, axis=0))
 
-    return TransferPath(median("frequencies_hz"), median("damping_ratios"), median("gains"))
+    return TransferPath(
+        median("frequencies_hz"), median("damping_ratios"), median("gains"), median("direct")
+    )
 
 
 @float64_by_default

@@ -123,4 +123,5 @@ def _path_dict(path: TransferPath) -> dict:
         "frequencies_hz": [float(v) for v in np.asarray(path.frequencies_hz)],
         "damping_ratios": [float(v) for v in np.asarray(path.damping_ratios)],
         "gains": [float(v) for v in np.asarray(path.gains)],
+        "direct": float(path.direct),
     }
