@@ -553,17 +553,16 @@ def test_inner_race_window_matches_at_the_truth_in_whole_or_fractional_turns():
     # depend on the shaft phase it starts at unless it spans whole turns. With every raw line
     # read within two bins of the located fault frequency (a wider search takes in the +-fr
     # sidebands), this noise-free 48 kHz recording matches the model at the truth in 0.5 s
-    # windows (14.24 turns) as in the default 14 turns.
+    # windows (14.24 turns) as in the default 14 turns (the fit at the default window is
+    # `test_inner_race_raw_lines_read_as_the_model_window_reads_them`'s).
     fs, rpm, width, depth = INNER_48K
     x = _inner_48k_recording()
     at_truth = dict(start=(width, depth), n_starts=1, max_iterations=0)
     turns = IdentifyOptions().window_seconds("inner", rpm) * rpm / 60.0
     assert turns == pytest.approx(14.0, rel=1e-12)
-    whole = identify(x, fs, rpm, fault="inner", options=IdentifyOptions(**at_truth))
     fractional = identify(
         x, fs, rpm, fault="inner", options=IdentifyOptions(sim_duration=0.5, **at_truth)
     )
-    assert whole.loss < 0.02
     assert fractional.loss < 0.02
 
 
@@ -599,7 +598,7 @@ def test_inner_race_raw_lines_read_as_the_model_window_reads_them(monkeypatch):
     spec = FeatureSpec.for_recording("inner", fs, rpm, G, window_s=n_window / fs)
     assert spec.blended_raw_lines == (2,)
     fit = identify(x, fs, rpm, fault="inner", options=options)
-    assert fit.loss < 0.05
+    assert fit.loss < 0.02  # whole turns match at the truth, as fractional ones do
     model = fit.gain * np.asarray(fit.simulated.raw_lines)
 
     def worst(raw_lines):

@@ -94,9 +94,9 @@ def test_progress_reports_each_fit_alone_then_the_joint_fit(joint):
 
 def test_cli_same_rig_fits_files_together(tmp_path, capsys, rig_recordings):
     paths = []
-    for k, x in enumerate(rig_recordings[:2]):
+    for k in (0, 2):  # one speed: the two fits alone share their compiled programs
         paths.append(tmp_path / f"r{k}.npz")
-        np.savez(paths[-1], signal=x, fs=FS, rpm=CASES[k][2])
+        np.savez(paths[-1], signal=rig_recordings[k], fs=FS, rpm=CASES[k][2])
     files = [str(p) for p in paths]
     argv = ["identify", *files, "--fault", "outer", "--force", "--starts", "2"]
     # Several files without --same-rig: refused with a message.
