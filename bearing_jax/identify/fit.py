@@ -251,9 +251,7 @@ def _minimise(evaluator: Evaluator, u: np.ndarray, options: IdentifyOptions, pro
     evaluation, the loss history (one entry per iteration after the start's) and whether the
     stopping rule was met."""
     method = options.method
-    # (`at_prediction(u)` alone where there is no run: `identify_many`'s joint evaluator.)
-    first = (u,) if simulation is None else (u, simulation)
-    reference, ev, loss = evaluator.at_prediction(*first)
+    reference, ev, loss = evaluator.at_prediction(u, simulation)
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     if progress is not None:
         progress(0, loss)

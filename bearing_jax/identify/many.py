@@ -180,9 +180,9 @@ class _JointEvaluator(eqx.Module):
         reference = _JointReference(tuple(refs), weights)
         return reference, self._assemble(evs, weights), _weighted(losses, weights)
 
-    def at_prediction(self, u):
+    def at_prediction(self, u, simulation=None):
         recorded = tuple(e.recorded for e in self.evaluators)
-        simulation, ev, _ = self.evaluate(u, recorded)
+        simulation, ev, _ = self.evaluate(u, recorded, simulation)
         return self.reweighted(u, simulation, ev)
 
 
