@@ -429,24 +429,32 @@ def _housing_path_start(x, problem: Problem, recorded: Features, fit, options, p
     (`HOUSING_RANGE_DB`); of the two, the one whose loss at the default start is lower
     (`start_loss`, the program that ranks the fit's starts): the housing's spectral nulls pass
     for a peak of the path where noise fills them, and a structural mode the model lacks lies
-    where the housing is weak. Returns the problem with its path box around the start, and
-    the start's unconstrained numbers."""
+    where the housing is weak (where both readings give the same path, it is taken without
+    a loss). Returns the problem with its path box around the start, and the start's
+    unconstrained numbers."""
     w0, d0 = options.start
     u0 = to_unconstrained(w0, d0, problem.bounds, problem.rpm, problem.rpm)
     housing = np.asarray(_housing_signal(jnp.concatenate([u0, path_u0]), problem))
     housing = housing[problem.n_settle :]
     read = dict(housing=housing, direct=fit.direct)
     band_lo = problem.spec.band_lo_hz
-    best = None
+    candidates, seen = [], []
     for reach in (None, HOUSING_RANGE_DB):
         start = path_start(x, problem.fs, fit.n_modes, band_lo, housing_range_db=reach, **read)
+        leaves = [np.asarray(leaf) for leaf in jax.tree.leaves(start)]
+        if any(all(np.array_equal(a, b) for a, b in zip(leaves, s, strict=True)) for s in seen):
+            continue  # both readings found the same path
+        seen.append(leaves)
         box = PathBox.around(start, problem.fs)
         candidate = eqx.tree_at(lambda q: q.path_box, problem, box)
-        start_u = np.asarray(path_to_unconstrained(start, box))
-        loss = float(start_loss(jnp.concatenate([u0, start_u]), candidate, recorded))
-        if best is None or loss < best[0]:
-            best = (loss, candidate, start_u)
-    return best[1], best[2]
+        candidates.append((candidate, np.asarray(path_to_unconstrained(start, box))))
+    if len(candidates) == 1:
+        return candidates[0]
+    losses = [
+        float(start_loss(jnp.concatenate([u0, start_u]), candidate, recorded))
+        for candidate, start_u in candidates
+    ]
+    return candidates[int(np.argmin(losses))]
 
 
 class Evaluator(eqx.Module):
