@@ -6,7 +6,10 @@ the compiled step: the difference between 2 and 1 fully unrolled steps, so that 
 outside the loop cancels. Then measures the machine's peak with an FMA-bound loop (each element
 of an L1-resident array goes through a chain of independent-across-elements multiply-adds),
 float64 and float32, on one device and split over every host device; and the rate `simulate`
-reaches, one trajectory and a batch, as a fraction of that peak.
+reaches, one trajectory and a batch, as a fraction of that peak. Last, the batch's loop on one
+device with the contact as it is and with its softplus replaced by the hard max (the same
+model otherwise; a bound, not a model anyone fits): what the contact's exp and log1p cost, and
+so the most any cheaper evaluation of them could give.
 Run: `python benchmarks/roofline.py [--quick] [--json PATH]`.
 """
 
@@ -26,6 +29,7 @@ import _common as C  # noqa: E402
 
 import bearing_jax as bj  # noqa: E402
 from bearing_jax._kernels import CPU_VECTOR_WIDTH  # noqa: E402
+from bearing_jax.contact import three_halves_power  # noqa: E402
 from bearing_jax.devices import shard_over_devices  # noqa: E402
 from bearing_jax.simulate import _is_float, solver_step  # noqa: E402
 from bearing_jax.solver import _rk4_constant_rates  # noqa: E402
@@ -36,22 +40,36 @@ FMA_PASSES = 500
 FMA_ELEMENTS = 2048  # per device: 16 KiB of float64, in L1
 
 
-def step_cost(batch: int | None, dtype) -> dict:
-    """XLA's cost analysis of one RK4 step: flops, transcendentals, bytes (per configuration)."""
+class _HardMaxContact(bj.BearingModel):
+    """The model with the hard max in place of the contact's softplus: K max(delta, 0)^1.5."""
+
+    def contact_forces(self, y, kinematics):
+        _, cos, sin, gap = kinematics
+        deflection = (y[0] - y[2]) * cos + (y[1] - y[3]) * sin - gap
+        return self.hertz * three_halves_power(jnp.maximum(deflection, 0.0))
+
+
+def _step_inputs(batch: int | None, dtype, model_class=bj.BearingModel):
+    """The model (outer-race defect, one width per configuration), its state and the step."""
     width = 0.356e-3 if batch is None else jnp.full((batch,), 0.356e-3)
-    model = bj.BearingModel.build(bj.OuterRaceDefect(width, 3e-6), C.RPM)
+    model = model_class.build(bj.OuterRaceDefect(width, 3e-6), C.RPM)
     model = jax.tree.map(lambda x: jnp.asarray(x, dtype) if _is_float(x) else x, model)
-    n = model.n_dof
     y0 = model.initial_state(0.0)
     if batch is not None:
         y0 = jnp.repeat(y0[:, None], batch, axis=1)
-    y0 = y0.astype(dtype)
     _, dt = solver_step(C.RPM, C.FS, C.STEP_DEG, C.OVERSAMPLE)
+    return model, y0.astype(dtype), dtype(dt)
+
+
+def step_cost(batch: int | None, dtype) -> dict:
+    """XLA's cost analysis of one RK4 step: flops, transcendentals, bytes (per configuration)."""
+    model, y0, dt = _step_inputs(batch, dtype)
+    n = model.n_dof
 
     def cost(n_steps):
         def run(z, angles):
             origin = jnp.zeros_like(z)
-            return _rk4_constant_rates(model, z, angles, origin, dtype(dt), n_steps, True, False)
+            return _rk4_constant_rates(model, z, angles, origin, dt, n_steps, True, False)
 
         compiled = jax.jit(run).lower(y0[: 2 * n], y0[2 * n :]).compile()
         analysis = compiled.cost_analysis()
@@ -118,6 +136,34 @@ def simulate_rate(batch: int, repeats: int, duration: float) -> dict:
     return {"steps_per_s": steps / wall, "steps_per_core_s": steps / cpu}
 
 
+def contact_share(batch: int, repeats: int, n_steps: int) -> dict:
+    """Core-ns per RK4 step and configuration of the batch's loop on one device (`n_steps`
+    steps, compiled as `sweep` compiles a batch), softplus contact against the hard max,
+    interleaved (best of `repeats` each)."""
+    options = {"xla_cpu_prefer_vector_width": CPU_VECTOR_WIDTH}
+    fns = {}
+    for name, model_class in (("softplus", bj.BearingModel), ("hard max", _HardMaxContact)):
+        model, y0, dt = _step_inputs(batch, jnp.float64, model_class)
+        n = model.n_dof
+
+        def run(z, angles, model=model, dt=dt):
+            origin = jnp.zeros_like(z)
+            return _rk4_constant_rates(model, z, angles, origin, dt, n_steps, 1, False)
+
+        compiled = jax.jit(run, compiler_options=options)
+        args = (y0[: 2 * n], y0[2 * n :])
+        fns[name] = lambda compiled=compiled, args=args: C.block(compiled(*args))
+    best = {k: np.inf for k in fns}
+    for f in fns.values():
+        f()
+    for _ in range(repeats):
+        for k, f in fns.items():
+            c = time.process_time()
+            f()
+            best[k] = min(best[k], time.process_time() - c)
+    return {k: v / (n_steps * batch) * 1e9 for k, v in best.items()}
+
+
 def main(argv=None) -> dict:
     p = C.parser(__doc__.splitlines()[0])
     args = p.parse_args(argv)
@@ -181,7 +227,23 @@ def main(argv=None) -> dict:
     print(f"\nsimulate, {duration:g} s simulated, f64, against the f64 peak of one core:")
     header = ["run", "ns per step (wall)", "core-ns per step", "GFLOP per core-s", "of peak"]
     print(C.table(rows, header))
-    results = {"step_cost": counts, "peak": peaks, "reached": reached, "devices": len(devices)}
+    n_steps = 200 if args.quick else 20_000
+    # One device's share of the batch, as a batch split over every device runs it.
+    per_device = max(batch // len(devices), 1)
+    share = contact_share(per_device, repeats, n_steps)
+    print(
+        f"\nThe batch's loop on one device ({per_device} configurations, {n_steps} steps), "
+        "core-ns per step and configuration:"
+    )
+    rows = [[k, f"{v:.1f}", f"{v / share['softplus']:.2f}"] for k, v in share.items()]
+    print(C.table(rows, ["contact", "core-ns per step", "of the softplus contact's"]))
+    results = {
+        "step_cost": counts,
+        "peak": peaks,
+        "reached": reached,
+        "contact_share": share,
+        "devices": len(devices),
+    }
     C.write_json(args.json, "roofline", info, results)
     return results
 
