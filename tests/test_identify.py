@@ -33,15 +33,18 @@ from bearing_jax.identify import (
     linearised_estimate,
     residuals,
 )
+from bearing_jax.identify import fit as fit_module
 from bearing_jax.identify import problem as problem_module
 from bearing_jax.identify.features import (
     line_frequency_scale,
     recording_features,
     segment_starts,
 )
+from bearing_jax.identify.fit import needs_refining
 from bearing_jax.identify.loss import FLOOR, MODEL_TOLERANCE
 from bearing_jax.identify.options import FIT_STEP_DEG
 from bearing_jax.identify.parameters import to_physical, to_unconstrained
+from bearing_jax.identify.result import MISFIT_LOSS
 from bearing_jax.identify.uncertainty import BootstrapStd, LaplaceStd, ProfileStd, laplace_std
 from bearing_jax.simulate import solver_step
 
@@ -60,6 +63,7 @@ IDENTIFY_KEYS = (
     "loss",
     "converged",
     "iterations",
+    "refined_starts",
     "seconds",
 )
 
@@ -323,13 +327,55 @@ def test_bounded_parameterisation_round_trip():
 
 
 def test_identify_recovers_width_and_depth_from_the_default_start(recording):
-    result = identify(recording, FS, RPM, fault="outer", options=IdentifyOptions(n_starts=3))
+    reports = []
+    result = identify(
+        recording, FS, RPM, fault="outer", options=IdentifyOptions(n_starts=3),
+        progress=lambda *report: reports.append(report),
+    )  # fmt: skip
     assert result.converged
     assert abs(result.width / TRUE_WIDTH - 1) < 0.05
     assert abs(result.depth / TRUE_DEPTH - 1) < 0.10
     assert result.history[-1] <= result.history[0]
     assert 0 < result.width_std < 0.1 * result.width
     assert set(result.as_dict()) == set(IDENTIFY_KEYS)
+    # A fit that ends below the misfit level runs from one start only.
+    assert result.refined_starts == 0 and result.as_dict()["refined_starts"] == 0
+    assert [i for i, _ in reports].count(0) == 1
+
+
+def test_a_fit_whose_best_ranked_start_is_in_another_valley_is_refined(recording, monkeypatch):
+    # The starts ranked worst first: the best-ranked is then the one at 2.5 mm, whose fit ends
+    # in another valley, above the misfit level; the next-ranked start outside its
+    # neighbourhood (0.29 mm) ends at the truth, and the fit keeps it.
+    ranked = fit_module._start_losses
+    monkeypatch.setattr(fit_module, "_start_losses", lambda ev, starts: -ranked(ev, starts))
+    quick = dict(n_starts=3, interval_scan=0, max_iterations=8)
+    stuck = identify(
+        recording, FS, RPM, fault="outer", options=IdentifyOptions(**quick, refine_starts=0)
+    )
+    assert stuck.loss > MISFIT_LOSS and abs(stuck.width / TRUE_WIDTH - 1) > 0.5
+    assert stuck.refined_starts == 0
+    reports = []
+    fit = identify(
+        recording, FS, RPM, fault="outer", options=IdentifyOptions(**quick),
+        progress=lambda *report: reports.append(report),
+    )  # fmt: skip
+    assert fit.refined_starts == 1 and [i for i, _ in reports].count(0) == 2
+    assert fit.loss < MISFIT_LOSS and abs(fit.width / TRUE_WIDTH - 1) < 0.02
+    assert fit.as_dict()["refined_starts"] == 1
+
+
+def test_only_a_fit_far_above_the_misfit_level_and_its_sets_median_is_refined():
+    # Alone, a fit above the misfit level may sit in another valley; in a set (the median of
+    # its fits alone), only where it ends far above the rest: a rig the model reproduces to a
+    # common misfit (every loss above MISFIT_LOSS, as on CWRU records) refines none of them.
+    assert not needs_refining(0.5) and needs_refining(2 * MISFIT_LOSS)
+    alone = [20.5, 27.4, 34.5, 36.0, 38.5, 38.9, 42.0, 44.9, 46.5, 277.5, 278.4, 440.7]
+    median = float(np.median(alone))
+    assert [k for k, loss in enumerate(alone) if needs_refining(loss, median)] == [9, 10, 11]
+    cwru = [1500.0, 1765.0, 2200.0, 3000.0]
+    assert not any(needs_refining(loss, float(np.median(cwru))) for loss in cwru)
+    assert needs_refining(math.inf, 3.0) and not needs_refining(math.nan)
 
 
 def test_bootstrap_std_of_a_fit_is_never_below_its_laplace_std(recording):

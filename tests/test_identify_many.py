@@ -20,6 +20,7 @@ from bearing_jax.identify import (
     TransferPathFit,
     identify_many,
 )
+from bearing_jax.identify import many as many_module
 from bearing_jax.identify.many import joint_evaluators, recording_weights
 from bearing_jax.identify.parameters import to_unconstrained
 from bearing_jax.identify.transfer_path import TransferPath, apply_path
@@ -33,6 +34,8 @@ CASES = [
     (0.5e-3, 6e-6, 1790.0, RIG_PATH),
     (0.6e-3, 4e-6, 1750.0, OTHER_PATH),
 ]
+# Two more of the rig, for a set whose median fit alone is one of the rig's.
+MORE = [(0.45e-3, 5e-6, 1750.0, RIG_PATH), (0.55e-3, 3.5e-6, 1790.0, RIG_PATH)]
 # Tiny windows and budgets, one start (at the rig's width, the path near the rig's): the test
 # checks the joint fit's plumbing and std, not the search.
 SETTINGS = dict(
@@ -72,6 +75,7 @@ def joint(rig_recordings):
 def test_one_path_shared_and_a_recording_of_another_rig_stands_out(joint):
     joint, _ = joint
     assert len(joint.results) == 3
+    assert all(r.refined_starts == 0 for r in joint.results)  # one start each
     # One path: the rig the most recordings share.
     assert float(joint.path.frequencies_hz[0]) == pytest.approx(RIG_PATH[0], rel=0.05)
     for result in joint.results:
@@ -101,6 +105,40 @@ def test_progress_reports_each_fit_alone_then_the_joint_fit(joint):
     losses = np.asarray([r.loss for r in joint.results])
     weighted = float(np.sum(recording_weights(losses) * losses))
     assert reports[-1][2] == pytest.approx(weighted, rel=1e-9)
+
+
+def test_a_fit_alone_far_above_the_sets_is_refined_and_another_rig_still_shows(
+    rig_recordings, monkeypatch
+):
+    # Four recordings of the rig and the one of another rig. The first recording's starts
+    # ranked worst first: its fit alone starts at 2.5 mm and ends in another valley, far above
+    # the median of the set's fits alone, so it is refined from the next-ranked start outside
+    # that valley. The rig's others end near their noise and run from their best start alone.
+    xs = [*rig_recordings[:2], *(_recording(*case, seed=3 + k) for k, case in enumerate(MORE))]
+    xs.append(rig_recordings[2])
+    cases = [*CASES[:2], *MORE, CASES[2]]
+    ranked, calls = many_module._start_losses, []
+
+    def first_reversed(ev, rows):
+        calls.append(len(rows))
+        return -ranked(ev, rows) if len(calls) == 1 else ranked(ev, rows)
+
+    monkeypatch.setattr(many_module, "_start_losses", first_reversed)
+    reports = []
+    path = TransferPathFit(1, start=PATH_START)
+    options = IdentifyOptions(transfer_path=path, **{**SETTINGS, "n_starts": 3})
+    joint = identify_many(
+        xs, FS, [case[2] for case in cases], fault="outer", options=options,
+        progress=lambda *report: reports.append(report),
+    )  # fmt: skip
+    refined = [r.refined_starts for r in joint.results]
+    assert 1 <= refined[0] <= options.refine_starts and refined[1:4] == [0, 0, 0]
+    firsts = [0, 1, 2, 3, 4] + [0] * refined[0] + [4] * refined[4] + [None]
+    assert [s for s, i, _ in reports if i == 0] == firsts
+    assert joint.results[0].width == pytest.approx(cases[0][0], rel=0.05)
+    # The recording of another rig, refined or not, still stands out by its own loss.
+    assert joint.results[4].loss > max(r.loss for r in joint.results[:4])
+    assert any("does not reproduce" in w for w in joint.results[4].warnings())
 
 
 def test_cli_same_rig_fits_files_together(tmp_path, capsys, rig_recordings):

@@ -37,6 +37,7 @@ the loss stays within it up to an edge).
 from __future__ import annotations
 
 import inspect
+import math
 import time
 from collections.abc import Callable
 
@@ -57,7 +58,7 @@ from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
 from .problem import Evaluator, _recording_features
-from .result import Identification
+from .result import MISFIT_LOSS, Identification
 from .uncertainty import (
     PROFILE_SIGMAS,
     ProfileStd,
@@ -101,6 +102,15 @@ SCAN_MIN_WIDTH = DEFAULT_MAX_WIDTH
 SCAN_PEAKS = 4
 SCAN_RANGE = (0.95, 1.35)
 SCAN_STEPS_PER_PERIOD = 3.0
+# Refining (`refine`): in `identify_many`, a recording's fit alone counts as out of its valley
+# only above REFINE_RATIO times the median of the set's fits alone (measured on the 12
+# recordings of `identify/same_rig.py --part scale`: the fits that found their valley end at
+# 0.5-1.2 times the median, 40; the three in other valleys at 6.9-11 times it). A further
+# start is fitted only where its width lies outside every finished fit's neighbourhood: the
+# widths from the fit's start to its end, widened by REFINE_APART in log width (measured there:
+# starts at 1.30, 1.31, 1.39 and 1.49 mm all end at 1.416 mm, truth 0.82 mm).
+REFINE_RATIO = 3.0
+REFINE_APART = 0.1
 _TINY = 1e-300
 
 
@@ -167,7 +177,7 @@ def identify(
         options: see `IdentifyOptions` (None: its defaults).
         spec: the features read (default: `FeatureSpec.for_recording`).
         progress: called as progress(iteration, loss) after each iteration (iteration 0:
-            the start chosen).
+            the start chosen; again for each further start refined, `refine`).
     """
     t_start = time.perf_counter()
     fs, rpm = float(fs), float(rpm)
@@ -183,8 +193,11 @@ def identify(
     scan = _interval_scan(signal, fs, rpm, evaluator.problem.geometry, bounds, options)
     starts = evaluator.with_path(np.concatenate([starts, scan]) if len(scan) else starts)
     evaluator.wait_compiled()
-    best = int(np.argmin(_start_losses(evaluator, starts)))
-    u, ev, history, converged = _minimise(evaluator, starts[best], options, progress)
+    losses = _start_losses(evaluator, starts)
+    first = _minimise(evaluator, starts[int(np.argmin(losses))], options, progress)
+    (u, ev, history, converged), refined = refine(
+        evaluator, starts, losses, first, options, progress
+    )
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     own = np.asarray(u)[: bounds.n_params]
     laplace = laplace_std(J, r, u, bounds)
@@ -199,7 +212,73 @@ def identify(
     return result(
         evaluator, ev, own, largest(parts), bounds, rpm, history, converged, t_start,
         path=path, laplace=laplace, std_method=options.std.name, std_parts=parts,
+        refined_starts=refined,
     )  # fmt: skip
+
+
+def needs_refining(loss: float, median: float | None = None) -> bool:
+    """Whether a fit that ended at `loss` may have missed its recording's valley: above the
+    misfit level (`result.MISFIT_LOSS`; a fit within the noise of the model's own recording
+    ends near 1) and, where `median` is given (the median final loss of a set's fits alone,
+    `identify_many`), above `REFINE_RATIO` times it: on a rig the model reproduces only to a
+    common misfit, every fit ends above the misfit level, and only the recordings far above
+    the rest sit in another valley."""
+    if not loss > MISFIT_LOSS:
+        return False
+    return median is None or not math.isfinite(median) or loss > REFINE_RATIO * median
+
+
+def refine(
+    evaluator: Evaluator,
+    starts: np.ndarray,
+    losses: np.ndarray,
+    fit: tuple,
+    options: IdentifyOptions,
+    progress=None,
+    median: float | None = None,
+) -> tuple[tuple, int]:
+    """The fit kept from `starts` (rows, ranked by their `losses` at the start) and the
+    number of further starts fitted: `fit` (`_minimise`'s, from the best-ranked start) where
+    it ends below `needs_refining`'s level (`median` as there), else the lowest final loss of
+    it and of fits from the next-best ranked starts, at most `options.refine_starts`, until
+    one ends below that level. A start is skipped where its width lies within a finished
+    fit's neighbourhood (from that fit's start to its end, widened by `REFINE_APART` in log
+    width: it would end in the same valley), or its loss is not finite.
+
+    The ranking is by the loss at each start, which far from the optimum does not order the
+    valleys by their minima (on `identify/same_rig.py --part scale` two recordings' best-ranked
+    starts, at 1.3 mm, end at 1.42 and 1.35 mm and losses 278 and 441; their fourth- and
+    second-ranked, the first outside that neighbourhood, end at 0.82 and 0.67 mm, the truth
+    within 2 %, and losses 25)."""
+    if options.refine_starts < 1 or not needs_refining(fit[2][-1], median):
+        return fit, 0
+    order = np.argsort(losses, kind="stable")
+    best, refined = fit, 0
+    spans = [_neighbourhood(evaluator, starts[order[0]], fit[0])]
+    for i in order[1:]:
+        if refined >= options.refine_starts or not needs_refining(best[2][-1], median):
+            break
+        width = _width(evaluator, starts[i])
+        if not np.isfinite(losses[i]) or any(lo <= width <= hi for lo, hi in spans):
+            continue
+        other = _minimise(evaluator, starts[i], options, progress)
+        refined += 1
+        spans.append(_neighbourhood(evaluator, starts[i], other[0]))
+        if other[2][-1] < best[2][-1]:
+            best = other
+    return best, refined
+
+
+def _width(evaluator: Evaluator, u) -> float:
+    """The defect width (m) of the fitted vector u."""
+    q = evaluator.problem
+    return float(physical(np.asarray(u)[: q.bounds.n_params], q.bounds, float(q.rpm)).width)
+
+
+def _neighbourhood(evaluator: Evaluator, start, end) -> tuple[float, float]:
+    """The widths (m) from a fit's start to its end, widened by `REFINE_APART` in log width."""
+    lo, hi = sorted((_width(evaluator, start), _width(evaluator, end)))
+    return lo * math.exp(-REFINE_APART), hi * math.exp(REFINE_APART)
 
 
 def fit_settings(model, bearing, fault, params, bounds, weights, options):
@@ -229,10 +308,11 @@ def result(
     laplace=None,
     std_method="laplace",
     std_parts=None,
+    refined_starts=0,
 ) -> Identification:
     """The `Identification` of one recording's fit: its defect's unconstrained values `own`,
     their (width, depth) std, its evaluation `ev` at the optimum; `loss` its own (default: the
-    fit's last)."""
+    fit's last); `refined_starts` the further starts its fit ran (`refine`)."""
     p = physical(own, bounds, rpm)
     return Identification(
         width=float(p.width),
@@ -257,6 +337,7 @@ def result(
         laplace_std=tuple(std) if laplace is None else tuple(laplace),
         std_method=std_method,
         std_parts={} if std_parts is None else {k: tuple(v) for k, v in std_parts.items()},
+        refined_starts=int(refined_starts),
     )
 
 

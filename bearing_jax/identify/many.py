@@ -13,6 +13,10 @@ solver is never differentiated with respect to more than one recording's 2-3 par
 many recordings and modes there are: forward mode stays the cheaper mode at any size of the joint
 vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimise`), started
 from each recording's fit alone (its own copy of the path free) and the median of their paths.
+A fit alone that ends above the misfit level and far above the median of the set's fits alone
+(`fit.needs_refining`) is first refined from its next-best ranked starts in other valleys
+(`fit.refine`, up to `IdentifyOptions.refine_starts`); a set the model reproduces to a common
+misfit refines none, and a recording of another rig, refined or not, keeps its own loss.
 The joint loss weights each recording's loss by `recording_weights` (renewed after each
 accepted step), so a recording fitted much worse than the median one, such as one of another
 rig, does not bend the path the others share. Every recording is read through one window and
@@ -58,6 +62,7 @@ from .fit import (
     bootstrap_landings,
     fit_settings,
     profile_losses,
+    refine,
     result,
 )
 from .fit_model import FitModel
@@ -314,7 +319,8 @@ def identify_many(
             it gives one.
         progress: called as progress(recording, iteration, loss) after each iteration
             (iteration 0: the start chosen): `recording` the index of the recording being
-            fitted alone, then None for the joint fit (loss: the joint one).
+            fitted alone (each in turn, then again for each recording refined from further
+            starts, `fit.refine`), then None for the joint fit (loss: the joint one).
     """
     t_start = time.perf_counter()
     xs = [np.asarray(x, dtype=np.float64) for x in recordings]
@@ -334,8 +340,10 @@ def identify_many(
     # lowest, the path free from the shared start); the joint fit starts from those defects
     # and from the median of their paths. Started from the starts' grid instead, one joint
     # step that most recordings need is refused whenever it raises another's loss, and the
-    # widths of a dozen recordings stay near their starts (identify/same_rig.py).
-    firsts, paths = [], []
+    # widths of a dozen recordings stay near their starts (identify/same_rig.py). A fit alone
+    # that ends far above the median of the set's is refined from further starts (`refine`).
+    firsts, paths, alone_fits = [], [], []
+    refined = [0] * len(xs)
     warmed = None
     for k, (x, rpm, ev) in enumerate(zip(xs, rpms, evaluators, strict=True)):
         if k == 1:
@@ -353,9 +361,17 @@ def identify_many(
                 progress(k, 0, float(np.min(losses)))
             firsts.append(alone[:n_defect])
             continue
-        alone, _, _, _ = _minimise(ev, alone, options, _for(progress, k))
-        firsts.append(np.asarray(alone[:n_defect]))
-        paths.append(np.asarray(alone[n_defect:]))
+        alone_fits.append((k, rows, losses, _minimise(ev, alone, options, _for(progress, k))))
+    if alone_fits:
+        ends = [one[3][2][-1] for one in alone_fits]
+        finite = [end for end in ends if np.isfinite(end)]
+        median = float(np.median(finite)) if finite else None
+        for k, rows, losses, one in alone_fits:
+            one, refined[k] = refine(
+                evaluators[k], rows, losses, one, options, _for(progress, k), median
+            )
+            firsts.append(np.asarray(one[0][:n_defect]))
+            paths.append(np.asarray(one[0][n_defect:]))
     t_joint = time.perf_counter()
     path_u0 = np.median(np.stack(paths), axis=0) if paths else evaluators[0].path_u0
     u0 = np.concatenate([*firsts, path_u0])
@@ -401,6 +417,7 @@ def identify_many(
         own = u[i * d : (i + 1) * d]
         fit_args = (e, part, own, std, bounds, float(rpm), history, converged, t_start)
         method = dict(laplace=laplace, std_method=options.std.name, std_parts=parts)
+        method |= dict(refined_starts=refined[i])
         results.append(result(*fit_args, loss=loss, path=path, **method))
     return JointIdentification(
         results=results,

@@ -71,6 +71,12 @@ class IdentifyOptions(eqx.Module):
         interval_scan: the most extra starts scanned across the widths around each of the
             highest peaks of a long defect's entry-exit autocorrelation (see `fit`); 0: none
             (nor with `n_starts` 1).
+        refine_starts: the most further starts fitted where the fit from the best-ranked start
+            ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone
+            also above `fit.REFINE_RATIO` times the median of the set's): the next-best ranked
+            starts whose width lies outside every finished fit's neighbourhood
+            (`fit.refine`), until one ends below that level; the fit with the lowest final
+            loss is kept. 0: none. A fit that ends below it runs no further start.
         transfer_path: the transfer path from the housing to the sensor fitted with the
             defect (`transfer_path.TransferPathFit`: a few modes, started from the
             recording's PSD peaks); None: the simulated channel is compared as it is.
@@ -95,6 +101,7 @@ class IdentifyOptions(eqx.Module):
     coherent_raw_lines: bool = True
     interval_prior: bool = False
     interval_scan: int = 32
+    refine_starts: int = 2
     transfer_path: TransferPathFit | None = None
     method: AbstractFitMethod = eqx.field(default=LevenbergMarquardt(), converter=fit_method)
     std: LaplaceStd | BootstrapStd | ProfileStd = LaplaceStd()

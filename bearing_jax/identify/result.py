@@ -40,6 +40,9 @@ class Identification(eqx.Module):
         std_parts: the (width, depth) std (m) of each method computed, by name ("laplace",
             "bootstrap", "profile"); the reported one is the largest.
         jitter: the impacts' rms timing jitter (s) where it is fitted (`Bounds.jitter`), else 0.
+        refined_starts: the starts fitted beyond the best-ranked one because its fit ended
+            above the misfit level (`IdentifyOptions.refine_starts`); 0 for a fit that ended
+            below it.
     """
 
     width: float
@@ -64,6 +67,7 @@ class Identification(eqx.Module):
     std_parts: dict = eqx.field(default_factory=dict)
     jitter: float = 0.0
     raw_gain: float | None = None
+    refined_starts: int = 0
 
     @property
     def raw_coherence(self) -> float:
@@ -110,7 +114,7 @@ class Identification(eqx.Module):
 
     def as_dict(self) -> dict:
         """The CLI's JSON: mm and um, the std's method, rpm, loss, converged, iterations,
-        seconds."""
+        the starts refined, seconds."""
         return {
             "width_mm": self.width * 1e3,
             "depth_um": self.depth * 1e6,
@@ -121,6 +125,7 @@ class Identification(eqx.Module):
             "loss": self.loss,
             "converged": self.converged,
             "iterations": self.iterations,
+            "refined_starts": self.refined_starts,
             "seconds": self.seconds,
             **({} if self.path is None else {"transfer_path": _path_dict(self.path)}),
             **({"jitter_us": self.jitter * 1e6} if self.jitter > 0 else {}),
