@@ -85,6 +85,7 @@ def _row(name: str, fault: str, nominal: float, mode: str, fit) -> dict:
         "width_err_pct": 100.0 * (fit.width / nominal - 1.0),
         "loss": fit.loss,
         "converged": fit.converged,
+        "refined_starts": fit.refined_starts,
         "warnings": list(fit.warnings()),
     }
 
@@ -185,7 +186,7 @@ def scale_part(n: int, duration: float, n_starts: int, max_iterations: int) -> d
 
 def _rows_table(rows: list[dict]) -> list[str]:
     columns = ["recording", "race", "nominal mm", "fitted", "width mm +- std", "err %"]
-    columns += ["d_r um", "loss", "converged"]
+    columns += ["d_r um", "loss", "converged", "refined"]
     cells = [
         [
             r["recording"],
@@ -197,6 +198,7 @@ def _rows_table(rows: list[dict]) -> list[str]:
             f"{r['depth_um']:.2f}",
             f"{r['loss']:.3g}",
             "yes" if r["converged"] else "NO",
+            str(r.get("refined_starts", 0)),
         ]
         for r in rows
     ]
@@ -232,7 +234,8 @@ def markdown(payload: dict) -> str:
             "`same_rig.py --part cwru`: the CWRU 12 kHz drive-end records of each race, speed "
             "from the diagnosis, fitted one at a time (`identify`) and together (`identify_many`,"
             " one transfer path shared), both with the rig model (`FitModel.rig()`), "
-            f"{payload['n_starts']} start(s), at most {payload['max_iterations']} iterations.",
+            f"{payload['n_starts']} start(s), at most {payload['max_iterations']} iterations; "
+            "`refined`: the further starts of a fit alone (`IdentifyOptions.refine_starts`).",
             "",
             *_rows_table(cwru["rows"]),
             "",
@@ -256,7 +259,9 @@ def markdown(payload: dict) -> str:
             f"one rig (ball-profile defects, {j['duration_s']:g} s each, 12 kHz, "
             f"{SCALE_SNR_DB:g} dB SNR, a "
             f"{j['resonator_hz'] / 1e3:g} kHz housing resonator inside the ODE that the fit is "
-            "not told), fitted together with the rig model.",
+            "not told), fitted together with the rig model; `refined`: the further starts of a "
+            "recording's fit alone (`IdentifyOptions.refine_starts`, where it ended far above "
+            "the set's median).",
             "",
             *_rows_table(scale["rows"]),
             "",

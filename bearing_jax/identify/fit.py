@@ -22,7 +22,13 @@ across the search box and, where the recording's entry-exit autocorrelation peak
 defects wider than `SCAN_MIN_WIDTH` (a spall of millimetres), scans of widths around the
 highest few peaks (`_interval_scan`): a long defect's loss is a narrow valley in width (the
 entry and exit events' spectra beat at 1 / interval, so a few per cent off the width the
-lines' pattern is another one), which a spread across the box does not find.
+lines' pattern is another one), which a spread across the box does not find. The loss at a start
+far from the optimum does not order the valleys by their minima, so where the fit from the best
+start ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone, also
+far above the median of the set's, `REFINE_RATIO`), the next-best ranked starts whose widths lie
+outside the finished fits' neighbourhoods are fitted too, at most `IdentifyOptions.refine_starts`
+of them, until one ends below that level, and the lowest final loss is kept (`refine`); a fit
+that ends below it runs from its best start alone.
 
 Stopping: the relative loss decrease and the step both fall below tolerances (converged),
 or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton
