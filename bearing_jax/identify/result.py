@@ -41,8 +41,8 @@ class Identification(eqx.Module):
             "bootstrap", "profile"); the reported one is the largest.
         jitter: the impacts' rms timing jitter (s) where it is fitted (`Bounds.jitter`), else 0.
         refined_starts: the starts fitted beyond the best-ranked one because its fit ended
-            above the misfit level (`IdentifyOptions.refine_starts`); 0 for a fit that ended
-            below it.
+            above the misfit level (in `identify_many`'s fits alone, also far above the median
+            of the set's; `IdentifyOptions.refine_starts`); 0 for a fit that ended below it.
     """
 
     width: float
