@@ -178,17 +178,21 @@ def canonical_recording(duration: float = TIMING_DURATION_S):
 
 def cwru_recording(record: int):
     """CWRU `record` (signal, fs, rpm, fault) and the fit model the CLI picks for a catalog
-    record, or None where the record is not there."""
+    record, or None where the record is not there. The speed is the diagnosis's refinement of
+    the file's, as `bearing-jax identify` fits at."""
     path = CWRU_FOLDER / f"{record}.mat"
     if not path.exists():
         return None
     from bearing_jax.data import catalog_entry, load_recording
+    from bearing_jax.diagnose import diagnose
     from bearing_jax.identify import choose_fit_model
 
     rec = load_recording(path)
     _, model = choose_fit_model("auto", catalog_record=True)
     fault = catalog_entry(record).fault
-    return np.asarray(rec.signal, dtype=np.float64), rec.fs, rec.rpm, fault, model
+    x = np.asarray(rec.signal, dtype=np.float64)
+    rpm = diagnose(x, rec.fs, rec.rpm).rpm
+    return x, rec.fs, rpm, fault, model
 
 
 def fit_once(x, fs, rpm, fault, step_deg, quick, model=None) -> dict:

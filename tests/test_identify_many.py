@@ -85,6 +85,11 @@ def test_one_path_shared_and_a_recording_of_another_rig_stands_out(joint):
     # and its warnings say so.
     assert other > max(same)
     assert any("does not reproduce" in w for w in joint.results[2].warnings())
+    # ... and that it stands out of the set: far above the median of the set's losses.
+    median = joint.results[2].set_median_loss
+    assert median == pytest.approx(np.median([r.loss for r in joint.results]), rel=1e-9)
+    outliers = [any("than the median" in w for w in r.warnings()) for r in joint.results]
+    assert outliers == [False, False, True]
     assert joint.loss == pytest.approx(sum(r.loss for r in joint.results), rel=1e-6)
 
 
@@ -139,6 +144,8 @@ def test_a_fit_alone_far_above_the_sets_is_refined_and_another_rig_still_shows(
     # The recording of another rig, refined or not, still stands out by its own loss.
     assert joint.results[4].loss > max(r.loss for r in joint.results[:4])
     assert any("does not reproduce" in w for w in joint.results[4].warnings())
+    outliers = [any("than the median" in w for w in r.warnings()) for r in joint.results]
+    assert outliers == [False] * 4 + [True]
 
 
 def test_cli_same_rig_fits_files_together(tmp_path, capsys, rig_recordings):

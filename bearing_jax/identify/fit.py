@@ -25,10 +25,10 @@ entry and exit events' spectra beat at 1 / interval, so a few per cent off the w
 lines' pattern is another one), which a spread across the box does not find. The loss at a start
 far from the optimum does not order the valleys by their minima, so where the fit from the best
 start ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone, also
-far above the median of the set's, `REFINE_RATIO`), the next-best ranked starts whose widths lie
-outside the finished fits' neighbourhoods are fitted too, at most `IdentifyOptions.refine_starts`
-of them, until one ends below that level, and the lowest final loss is kept (`refine`); a fit
-that ends below it runs from its best start alone.
+far above the median of the set's, `result.SET_OUTLIER_RATIO`), the next-best ranked starts
+whose widths lie outside the finished fits' neighbourhoods are fitted too, at most
+`IdentifyOptions.refine_starts` of them, until one ends below that level, and the lowest final
+loss is kept (`refine`); a fit that ends below it runs from its best start alone.
 
 Stopping: the relative loss decrease and the step both fall below tolerances (converged),
 or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton
@@ -64,7 +64,7 @@ from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
 from .problem import Evaluator, _recording_features
-from .result import MISFIT_LOSS, Identification
+from .result import MISFIT_LOSS, SET_OUTLIER_RATIO, Identification
 from .uncertainty import (
     PROFILE_SIGMAS,
     ProfileStd,
@@ -109,13 +109,11 @@ SCAN_PEAKS = 4
 SCAN_RANGE = (0.95, 1.35)
 SCAN_STEPS_PER_PERIOD = 3.0
 # Refining (`refine`): in `identify_many`, a recording's fit alone counts as out of its valley
-# only above REFINE_RATIO times the median of the set's fits alone (measured on the 12
-# recordings of `identify/same_rig.py --part scale`: the fits that found their valley end at
-# 0.5-1.2 times the median, 40; the three in other valleys at 6.9-11 times it). A further
+# only above `result.SET_OUTLIER_RATIO` times the median of the set's fits alone. A further
 # start is fitted only where its width lies outside every finished fit's neighbourhood: the
-# widths from the fit's start to its end, widened by REFINE_APART in log width (measured there:
-# starts at 1.30, 1.31, 1.39 and 1.49 mm all end at 1.416 mm, truth 0.82 mm).
-REFINE_RATIO = 3.0
+# widths from the fit's start to its end, widened by REFINE_APART in log width (measured on
+# `identify/same_rig.py --part scale`: starts at 1.30, 1.31, 1.39 and 1.49 mm all end at
+# 1.416 mm, truth 0.82 mm).
 REFINE_APART = 0.1
 _TINY = 1e-300
 
@@ -226,12 +224,12 @@ def needs_refining(loss: float, median: float | None = None) -> bool:
     """Whether a fit that ended at `loss` may have missed its recording's valley: above the
     misfit level (`result.MISFIT_LOSS`; a fit within the noise of the model's own recording
     ends near 1) and, where `median` is given (the median final loss of a set's fits alone,
-    `identify_many`), above `REFINE_RATIO` times it: on a rig the model reproduces only to a
-    common misfit, every fit ends above the misfit level, and only the recordings far above
-    the rest sit in another valley."""
+    `identify_many`), above `result.SET_OUTLIER_RATIO` times it: on a rig the model reproduces
+    only to a common misfit, every fit ends above the misfit level, and only the recordings
+    far above the rest sit in another valley."""
     if not loss > MISFIT_LOSS:
         return False
-    return median is None or not math.isfinite(median) or loss > REFINE_RATIO * median
+    return median is None or not math.isfinite(median) or loss > SET_OUTLIER_RATIO * median
 
 
 def refine(
@@ -315,10 +313,12 @@ def result(
     std_method="laplace",
     std_parts=None,
     refined_starts=0,
+    set_median_loss=None,
 ) -> Identification:
     """The `Identification` of one recording's fit: its defect's unconstrained values `own`,
     their (width, depth) std, its evaluation `ev` at the optimum; `loss` its own (default: the
-    fit's last); `refined_starts` the further starts its fit ran (`refine`)."""
+    fit's last); `refined_starts` the further starts its fit ran (`refine`); `set_median_loss`
+    the median loss of the recordings fitted with it (`identify_many`)."""
     p = physical(own, bounds, rpm)
     return Identification(
         width=float(p.width),
@@ -344,6 +344,7 @@ def result(
         std_method=std_method,
         std_parts={} if std_parts is None else {k: tuple(v) for k, v in std_parts.items()},
         refined_starts=int(refined_starts),
+        set_median_loss=None if set_median_loss is None else float(set_median_loss),
     )
 
 

@@ -27,14 +27,16 @@ count, so with one host device per core (`bearing_jax.devices`) they run side by
 programs of the devices other than the default compile while the recordings are fitted alone
 (`_JointEvaluator.warm_other_devices`).
 
-Each recording's result carries its own loss (its residuals' sum of squares, unweighted), so a
-recording of another rig, which the shared path cannot follow, shows up with a misfit warning of
-its own. Its Laplace std is the joint fit's marginal (`uncertainty.joint_laplace_std`: the shared
-path's and the other defects' uncertainty included, its rows weighted by its own misfit, so the
-misfit widens its own std and no other's); with `BootstrapStd` every recording gets its noise
-draws at once and each draw is read by one joint Gauss-Newton step, so the shared path's scatter
-enters every recording's std; with `ProfileStd` each recording's loss is read along its own
-width and d_r, the path held at the joint estimate, within its own misfit's 2-std rise.
+Each recording's result carries its own loss (its residuals' sum of squares, unweighted) and
+the median of the set's (`set_median_loss`), so a recording of another rig, which the shared
+path cannot follow, shows up with a warning of its own where its loss is far above the rest's
+(`result.SET_OUTLIER_RATIO`): on a real rig every fit may end above the misfit level. Its
+Laplace std is the joint fit's marginal (`uncertainty.joint_laplace_std`: the shared path's and
+the other defects' uncertainty included, its rows weighted by its own misfit, so the misfit
+widens its own std and no other's); with `BootstrapStd` every recording gets its noise draws at
+once and each draw is read by one joint Gauss-Newton step, so the shared path's scatter enters
+every recording's std; with `ProfileStd` each recording's loss is read along its own width and
+d_r, the path held at the joint estimate, within its own misfit's 2-std rise.
 """
 
 from __future__ import annotations
@@ -399,6 +401,11 @@ def identify_many(
 
         lengths = [x.size for x in xs]
         landings = bootstrap_landings(evaluators, joint.split(u), lengths, options, assemble)
+    # Each recording's own loss (its residuals' sum of squares, unweighted) and their median,
+    # against which a recording of another rig stands out (`Identification.warnings`).
+    own_losses = [float(np.sum(np.asarray(part.residuals) ** 2)) for part in ev.parts]
+    finite = [v for v in own_losses if np.isfinite(v)]
+    median = float(np.median(finite)) if len(xs) > 1 and finite else None
     results = []
     for i, (e, part, rpm) in enumerate(zip(evaluators, ev.parts, rpms, strict=True)):
         mine = groups[i][1]
@@ -413,12 +420,11 @@ def identify_many(
             threshold = PROFILE_SIGMAS**2 * residual_variance(np.asarray(part.residuals), d)
             parts["profile"] = profile_losses(e, ui, laplace, threshold, options)
         std = largest(parts)
-        loss = float(np.sum(np.asarray(part.residuals) ** 2))
         own = u[i * d : (i + 1) * d]
         fit_args = (e, part, own, std, bounds, float(rpm), history, converged, t_start)
         method = dict(laplace=laplace, std_method=options.std.name, std_parts=parts)
-        method |= dict(refined_starts=refined[i])
-        results.append(result(*fit_args, loss=loss, path=path, **method))
+        method |= dict(refined_starts=refined[i], set_median_loss=median)
+        results.append(result(*fit_args, loss=own_losses[i], path=path, **method))
     return JointIdentification(
         results=results,
         path=path,

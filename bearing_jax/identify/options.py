@@ -73,8 +73,8 @@ class IdentifyOptions(eqx.Module):
             (nor with `n_starts` 1).
         refine_starts: the most further starts fitted where the fit from the best-ranked start
             ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone
-            also above `fit.REFINE_RATIO` times the median of the set's): the next-best ranked
-            starts whose width lies outside every finished fit's neighbourhood
+            also above `result.SET_OUTLIER_RATIO` times the median of the set's): the
+            next-best ranked starts whose width lies outside every finished fit's neighbourhood
             (`fit.refine`), until one ends below that level; the fit with the lowest final
             loss is kept. 0: none. A fit that ends below it runs no further start.
         transfer_path: the transfer path from the housing to the sensor fitted with the

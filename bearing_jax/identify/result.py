@@ -15,6 +15,12 @@ LOOSE_DEPTH = 0.2
 # Loss above which `Identification.warnings` calls the fit a misfit: each feature group
 # contributes about 1 when the model reproduces a recording to its errors.
 MISFIT_LOSS = 10.0
+# In a set of recordings fitted together (`identify_many`), a recording whose loss exceeds this
+# many times the set's median is far from the rest: another rig, or a fit in another valley of
+# the loss (measured on the 12 recordings of `identify/same_rig.py --part scale`: fits alone
+# that found their valley end at 0.5-1.2 times the median, 40; three in other valleys at
+# 6.9-11 times it). It triggers both a further start (`fit.needs_refining`) and a warning.
+SET_OUTLIER_RATIO = 3.0
 
 
 class Identification(eqx.Module):
@@ -43,6 +49,8 @@ class Identification(eqx.Module):
         refined_starts: the starts fitted beyond the best-ranked one because its fit ended
             above the misfit level (in `identify_many`'s fits alone, also far above the median
             of the set's; `IdentifyOptions.refine_starts`); 0 for a fit that ended below it.
+        set_median_loss: in `identify_many`'s results, the median of the losses of the
+            recordings fitted together (None for a fit of one recording).
     """
 
     width: float
@@ -68,6 +76,7 @@ class Identification(eqx.Module):
     jitter: float = 0.0
     raw_gain: float | None = None
     refined_starts: int = 0
+    set_median_loss: float | None = None
 
     @property
     def raw_coherence(self) -> float:
@@ -95,6 +104,14 @@ class Identification(eqx.Module):
                     f"the {name} is not determined by this recording (the loss does not rise"
                     " above its noise along it, up to the search box's edge: infinite std)"
                 )
+        median = self.set_median_loss
+        outlier = median is not None and self.loss > SET_OUTLIER_RATIO * median
+        if outlier and self.loss > MISFIT_LOSS:
+            out.append(
+                f"this recording fits {self.loss / median:.3g} times worse than the median of"
+                " the recordings fitted with it: it may come from another rig, or its fit sit in"
+                " another valley of the loss (fit it alone, or the set without it)"
+            )
         if self.loss > MISFIT_LOSS:
             out.append(
                 f"the simulation does not reproduce this recording's features (loss"
@@ -126,6 +143,7 @@ class Identification(eqx.Module):
             "converged": self.converged,
             "iterations": self.iterations,
             "refined_starts": self.refined_starts,
+            **({} if self.set_median_loss is None else {"set_median_loss": self.set_median_loss}),
             "seconds": self.seconds,
             **({} if self.path is None else {"transfer_path": _path_dict(self.path)}),
             **({"jitter_us": self.jitter * 1e6} if self.jitter > 0 else {}),
