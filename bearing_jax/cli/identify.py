@@ -224,9 +224,11 @@ def _print_result(out: dict, as_json: bool) -> None:
     )
     if "jitter_us" in out:
         print(f"impact timing jitter {out['jitter_us']:.1f} us rms")
+    refined = out.get("refined_starts", 0)
+    further = f" (the best of {refined + 1} starts fitted)" if refined else ""
     print(
         f"loss {out['loss']:.4g}, {'converged' if out['converged'] else 'NOT converged'} "
-        f"after {out['iterations']} iterations, {out['seconds']:.1f} s"
+        f"after {out['iterations']} iterations{further}, {out['seconds']:.1f} s"
     )
 
 
