@@ -32,7 +32,7 @@ from bearing_jax._kernels import CPU_VECTOR_WIDTH  # noqa: E402
 from bearing_jax.contact import three_halves_power  # noqa: E402
 from bearing_jax.devices import shard_over_devices  # noqa: E402
 from bearing_jax.simulate import _is_float, solver_step  # noqa: E402
-from bearing_jax.solver import _rk4_constant_rates  # noqa: E402
+from bearing_jax.solver import _rk4_constant_rates, integrate_rk4  # noqa: E402
 
 FMA_CHAINS = 8  # independent multiply-add chains per element: enough to hide the FMA latency
 FMA_CHAIN = 64  # multiply-adds per chain and pass: long enough that loads do not count
@@ -136,23 +136,22 @@ def simulate_rate(batch: int, repeats: int, duration: float) -> dict:
     return {"steps_per_s": steps / wall, "steps_per_core_s": steps / cpu}
 
 
-def contact_share(batch: int, repeats: int, n_steps: int) -> dict:
-    """Core-ns per RK4 step and configuration of the batch's loop on one device (`n_steps`
-    steps, compiled as `sweep` compiles a batch), softplus contact against the hard max,
+def contact_share(batch: int, repeats: int, n_samples: int) -> dict:
+    """Core-ns per RK4 step and configuration of the batch's loop on one device
+    (`integrate_rk4` over `n_samples` internal samples, the single-kernel loop `simulate`
+    runs, compiled as `sweep` compiles a batch), softplus contact against the hard max,
     interleaved (best of `repeats` each)."""
     options = {"xla_cpu_prefer_vector_width": CPU_VECTOR_WIDTH}
+    n_sub, _ = solver_step(C.RPM, C.FS, C.STEP_DEG, C.OVERSAMPLE)
     fns = {}
     for name, model_class in (("softplus", bj.BearingModel), ("hard max", _HardMaxContact)):
         model, y0, dt = _step_inputs(batch, jnp.float64, model_class)
-        n = model.n_dof
 
-        def run(z, angles, model=model, dt=dt):
-            origin = jnp.zeros_like(z)
-            return _rk4_constant_rates(model, z, angles, origin, dt, n_steps, 1, False)
+        def run(y0, model=model, dt=dt):
+            return integrate_rk4(model, y0, dt, n_samples, n_sub)
 
         compiled = jax.jit(run, compiler_options=options)
-        args = (y0[: 2 * n], y0[2 * n :])
-        fns[name] = lambda compiled=compiled, args=args: C.block(compiled(*args))
+        fns[name] = lambda compiled=compiled, y0=y0: C.block(compiled(y0))
     best = {k: np.inf for k in fns}
     for f in fns.values():
         f()
@@ -161,7 +160,7 @@ def contact_share(batch: int, repeats: int, n_steps: int) -> dict:
             c = time.process_time()
             f()
             best[k] = min(best[k], time.process_time() - c)
-    return {k: v / (n_steps * batch) * 1e9 for k, v in best.items()}
+    return {k: v / (n_samples * n_sub * batch) * 1e9 for k, v in best.items()}
 
 
 def main(argv=None) -> dict:
@@ -227,13 +226,13 @@ def main(argv=None) -> dict:
     print(f"\nsimulate, {duration:g} s simulated, f64, against the f64 peak of one core:")
     header = ["run", "ns per step (wall)", "core-ns per step", "GFLOP per core-s", "of peak"]
     print(C.table(rows, header))
-    n_steps = 200 if args.quick else 20_000
+    n_samples = 50 if args.quick else int(round(duration * C.FS * C.OVERSAMPLE))
     # One device's share of the batch, as a batch split over every device runs it.
     per_device = max(batch // len(devices), 1)
-    share = contact_share(per_device, repeats, n_steps)
+    share = contact_share(per_device, repeats, n_samples)
     print(
-        f"\nThe batch's loop on one device ({per_device} configurations, {n_steps} steps), "
-        "core-ns per step and configuration:"
+        f"\nThe batch's loop on one device ({per_device} configurations, {n_samples} internal "
+        "samples), core-ns per step and configuration:"
     )
     rows = [[k, f"{v:.1f}", f"{v / share['softplus']:.2f}"] for k, v in share.items()]
     print(C.table(rows, ["contact", "core-ns per step", "of the softplus contact's"]))
