@@ -27,8 +27,9 @@ far from the optimum does not order the valleys by their minima, so where the fi
 start ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone, also
 far above the median of the set's, `result.SET_OUTLIER_RATIO`), the next-best ranked starts
 whose widths lie outside the finished fits' neighbourhoods are fitted too, at most
-`IdentifyOptions.refine_starts` of them, until one ends below that level, and the lowest final
-loss is kept (`refine`); a fit that ends below it runs from its best start alone.
+`IdentifyOptions.refine_starts` of them, until one ends below that level, and a further fit is
+kept where its loss is lower by more than `REFINE_GAIN` times (`refine`); a fit that ends below
+the level runs from its best start alone.
 
 Stopping: the relative loss decrease and the step both fall below tolerances (converged),
 or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton
@@ -115,6 +116,13 @@ SCAN_STEPS_PER_PERIOD = 3.0
 # `identify/same_rig.py --part scale`: starts at 1.30, 1.31, 1.39 and 1.49 mm all end at
 # 1.416 mm, truth 0.82 mm).
 REFINE_APART = 0.1
+# A further start's fit replaces the one kept only where it ends at less than 1 / REFINE_GAIN of
+# its loss: between fits of a model that does not reproduce the recording, a loss a few per
+# cent lower says nothing about which valley holds the defect. Measured: the further starts
+# that found the truth ended 2.8-59 times lower (48 kHz coverage cases 1, 34, 49; `same_rig`
+# sims 2 and 5, 11-17 times); those that did not, 1.02-2.2 times (coverage cases 26, 41, 43;
+# CWRU 234, 2.57e3 -> 2.53e3 at 0.22 instead of 0.48 mm, truth 0.53 mm).
+REFINE_GAIN = 2.0
 _TINY = 1e-300
 
 
@@ -245,9 +253,10 @@ def refine(
     number of further starts fitted: `fit` (`_minimise`'s, from the best-ranked start) where
     it ends below `needs_refining`'s level (`median` as there), else the lowest final loss of
     it and of fits from the next-best ranked starts, at most `options.refine_starts`, until
-    one ends below that level. A start is skipped where its width lies within a finished
-    fit's neighbourhood (from that fit's start to its end, widened by `REFINE_APART` in log
-    width: it would end in the same valley), or its loss is not finite.
+    one ends below that level; a further fit replaces the one kept only where its loss is
+    lower by more than `REFINE_GAIN` times. A start is skipped where its width lies within a
+    finished fit's neighbourhood (from that fit's start to its end, widened by `REFINE_APART`
+    in log width: it would end in the same valley), or its loss is not finite.
 
     The ranking is by the loss at each start, which far from the optimum does not order the
     valleys by their minima (on `identify/same_rig.py --part scale` two recordings' best-ranked
@@ -268,7 +277,7 @@ def refine(
         other = _minimise(evaluator, starts[i], options, progress)
         refined += 1
         spans.append(_neighbourhood(evaluator, starts[i], other[0]))
-        if other[2][-1] < best[2][-1]:
+        if other[2][-1] < best[2][-1] / REFINE_GAIN:
             best = other
     return best, refined
 
