@@ -28,8 +28,8 @@ start ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fi
 far above the median of the set's, `result.SET_OUTLIER_RATIO`), the next-best ranked starts
 whose widths lie outside the finished fits' neighbourhoods are fitted too, at most
 `IdentifyOptions.refine_starts` of them, until one ends below that level, and a further fit is
-kept where its loss is lower by more than `REFINE_GAIN` times (`refine`); a fit that ends below
-the level runs from its best start alone.
+kept where its loss is lower by more than the kept fit's 2-std rise (`refine`); a fit that ends
+below the level runs from its best start alone.
 
 Stopping: the relative loss decrease and the step both fall below tolerances (converged),
 or the iteration budget runs out (not converged). Uncertainty: the Laplace / Gauss-Newton
@@ -116,13 +116,6 @@ SCAN_STEPS_PER_PERIOD = 3.0
 # `identify/same_rig.py --part scale`: starts at 1.30, 1.31, 1.39 and 1.49 mm all end at
 # 1.416 mm, truth 0.82 mm).
 REFINE_APART = 0.1
-# A further start's fit replaces the one kept only where it ends at less than 1 / REFINE_GAIN of
-# its loss: between fits of a model that does not reproduce the recording, a loss a few per
-# cent lower says nothing about which valley holds the defect. Measured: the further starts
-# that found the truth ended 2.8-59 times lower (48 kHz coverage cases 1, 34, 49; `same_rig`
-# sims 2 and 5, 11-17 times); those that did not, 1.02-2.2 times (coverage cases 26, 41, 43;
-# CWRU 234, 2.57e3 -> 2.53e3 at 0.22 instead of 0.48 mm, truth 0.53 mm).
-REFINE_GAIN = 2.0
 _TINY = 1e-300
 
 
@@ -254,9 +247,10 @@ def refine(
     it ends below `needs_refining`'s level (`median` as there), else the lowest final loss of
     it and of fits from the next-best ranked starts, at most `options.refine_starts`, until
     one ends below that level; a further fit replaces the one kept only where its loss is
-    lower by more than `REFINE_GAIN` times. A start is skipped where its width lies within a
-    finished fit's neighbourhood (from that fit's start to its end, widened by `REFINE_APART`
-    in log width: it would end in the same valley), or its loss is not finite.
+    lower by more than the kept fit's 2-std rise (`_significant_drop`). A start is skipped
+    where its width lies within a finished fit's neighbourhood (from that fit's start to its
+    end, widened by `REFINE_APART` in log width: it would end in the same valley), or its
+    loss is not finite.
 
     The ranking is by the loss at each start, which far from the optimum does not order the
     valleys by their minima (on `identify/same_rig.py --part scale` two recordings' best-ranked
@@ -277,9 +271,19 @@ def refine(
         other = _minimise(evaluator, starts[i], options, progress)
         refined += 1
         spans.append(_neighbourhood(evaluator, starts[i], other[0]))
-        if other[2][-1] < best[2][-1] / REFINE_GAIN:
+        if other[2][-1] < best[2][-1] - _significant_drop(best):
             best = other
     return best, refined
+
+
+def _significant_drop(fit: tuple) -> float:
+    """The loss drop that `fit`'s own misfit cannot explain: its profile's 2-std rise
+    (`PROFILE_SIGMAS`^2 times its residual variance, as `profile_losses` reads it). Between fits
+    of a model that does not reproduce the recording, a loss lower by less says nothing about
+    which valley holds the defect (CWRU 234: 2.57e3 at 0.48 mm against 2.53e3 at 0.22 mm, truth
+    0.53 mm, a drop of 40 against a rise of about 80)."""
+    u, ev = fit[0], fit[1]
+    return PROFILE_SIGMAS**2 * residual_variance(np.asarray(ev.residuals), np.size(u))
 
 
 def _width(evaluator: Evaluator, u) -> float:

@@ -76,8 +76,8 @@ class IdentifyOptions(eqx.Module):
             also above `result.SET_OUTLIER_RATIO` times the median of the set's): the
             next-best ranked starts whose width lies outside every finished fit's neighbourhood
             (`fit.refine`), until one ends below that level; a further fit is kept where
-            its loss is lower by more than `fit.REFINE_GAIN` (2) times. 0: none. A fit that
-            ends below it runs no further start.
+            its loss is lower by more than the kept fit's 2-std rise (as `ProfileStd` reads
+            it). 0: none. A fit that ends below it runs no further start.
         transfer_path: the transfer path from the housing to the sensor fitted with the
             defect (`transfer_path.TransferPathFit`: a few modes, started from the
             recording's PSD peaks); None: the simulated channel is compared as it is.
