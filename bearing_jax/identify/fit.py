@@ -244,10 +244,10 @@ def refine(
 ) -> tuple[tuple, int]:
     """The fit kept from `starts` (rows, ranked by their `losses` at the start) and the
     number of further starts fitted: `fit` (`_minimise`'s, from the best-ranked start) where
-    it ends below `needs_refining`'s level (`median` as there), else the lowest final loss of
-    it and of fits from the next-best ranked starts, at most `options.refine_starts`, until
-    one ends below that level; a further fit replaces the one kept only where its loss is
-    lower by more than the kept fit's 2-std rise (`_significant_drop`). A start is skipped
+    it ends below `needs_refining`'s level (`median` as there); else fits from the next-best
+    ranked starts follow, at most `options.refine_starts`, until one ends below that level,
+    and a further fit replaces the one kept only where its loss is lower by more than the kept
+    fit's 2-std rise (`_significant_drop`). A start is skipped
     where its width lies within a finished fit's neighbourhood (from that fit's start to its
     end, widened by `REFINE_APART` in log width: it would end in the same valley), or its
     loss is not finite.

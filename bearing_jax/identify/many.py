@@ -132,6 +132,12 @@ def recording_weights(losses) -> np.ndarray:
     return np.where(finite, np.minimum(1.0, median / np.where(finite, losses, 1.0)), 1.0)
 
 
+def _finite_median(losses) -> float | None:
+    """The median of the finite `losses`, None where there is none."""
+    finite = [float(v) for v in losses if np.isfinite(v)]
+    return float(np.median(finite)) if finite else None
+
+
 class _JointReference(eqx.Module):
     """The joint fit's reference: each recording's noise errors' reference and its weight."""
 
@@ -365,9 +371,7 @@ def identify_many(
             continue
         alone_fits.append((k, rows, losses, _minimise(ev, alone, options, _for(progress, k))))
     if alone_fits:
-        ends = [one[3][2][-1] for one in alone_fits]
-        finite = [end for end in ends if np.isfinite(end)]
-        median = float(np.median(finite)) if finite else None
+        median = _finite_median([one[3][2][-1] for one in alone_fits])
         for k, rows, losses, one in alone_fits:
             one, refined[k] = refine(
                 evaluators[k], rows, losses, one, options, _for(progress, k), median
@@ -404,8 +408,7 @@ def identify_many(
     # Each recording's own loss (its residuals' sum of squares, unweighted) and their median,
     # against which a recording of another rig stands out (`Identification.warnings`).
     own_losses = [float(np.sum(np.asarray(part.residuals) ** 2)) for part in ev.parts]
-    finite = [v for v in own_losses if np.isfinite(v)]
-    median = float(np.median(finite)) if len(xs) > 1 and finite else None
+    median = _finite_median(own_losses) if len(xs) > 1 else None
     results = []
     for i, (e, part, rpm) in enumerate(zip(evaluators, ev.parts, rpms, strict=True)):
         mine = groups[i][1]
