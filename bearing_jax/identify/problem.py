@@ -441,10 +441,9 @@ def _housing_path_start(x, problem: Problem, recorded: Features, fit, options, p
     candidates, seen = [], []
     for reach in (None, HOUSING_RANGE_DB):
         start = path_start(x, problem.fs, fit.n_modes, band_lo, housing_range_db=reach, **read)
-        leaves = [np.asarray(leaf) for leaf in jax.tree.leaves(start)]
-        if any(all(np.array_equal(a, b) for a, b in zip(leaves, s, strict=True)) for s in seen):
+        if any(bool(eqx.tree_equal(start, other)) for other in seen):
             continue  # both readings found the same path
-        seen.append(leaves)
+        seen.append(start)
         box = PathBox.around(start, problem.fs)
         candidate = eqx.tree_at(lambda q: q.path_box, problem, box)
         candidates.append((candidate, np.asarray(path_to_unconstrained(start, box))))
