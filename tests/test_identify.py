@@ -175,6 +175,14 @@ def test_fit_methods_by_name_and_levenberg_marquardt_damping():
     J, r = np.array([[2.0, 0.0], [0.0, 4.0], [1.0, 1.0]]), np.array([1.0, 2.0, 3.0])
     step = LevenbergMarquardt(regularisation=0.0).direction(J, r, 0.0)
     np.testing.assert_allclose(step, np.linalg.lstsq(J, r, rcond=None)[0], rtol=1e-12)
+    # Damped, every parameter's step shrinks, one the residuals barely see too (a sigmoid at
+    # its box's edge): its step would otherwise take the whole trust radius at any damping.
+    J = np.array([[1.0, 1e-7], [0.5, 2e-7], [0.0, 1e-7]])
+    lm = LevenbergMarquardt()
+    for damping in (1e2, 1e4, 1e6):
+        step = lm.direction(J, r, damping)
+        bound = 10.0 / damping * np.max(np.abs(J.T @ r)) / np.max(J.T @ J)
+        assert np.all(np.abs(step) < bound)
 
 
 def test_fit_models_the_cli_names():

@@ -8,6 +8,7 @@ import pytest
 import bearing_jax as bj
 from bearing_jax.data import load_recording
 from bearing_jax.identify.interval import entry_exit_interval, rolling_speed
+from bearing_jax.identify.transfer_path import TransferPath, apply_path
 
 G = bj.bearing("6205")
 
@@ -36,6 +37,46 @@ def test_interval_reads_the_paper_model_width_at_48khz():
         read.append(iv.width_m)
     np.testing.assert_allclose(read, widths, rtol=0.2)
     assert read[0] < read[1] < read[2]
+
+
+def _entry_exit_pairs(fs, rpm, width, seed=0):
+    """Band-limited entry (half height) and exit impulses `width` apart at the contact
+    point's rolling speed, about 158 pairs a second with 1 % timing jitter, 1 s."""
+    rng = np.random.default_rng(seed)
+    n, lag = int(fs), width / rolling_speed(G, rpm) * fs
+    k, x, t = np.arange(n), np.zeros(n), 10.0
+    while t < n - 20:
+        for at, height in ((t, 0.5), (t + lag, 1.0)):
+            x += height * np.sinc(k - at) * np.exp(-(((k - at) / 8) ** 2))
+        t += fs / 158.0 * (1 + 0.01 * rng.standard_normal())
+    return x
+
+
+def _noisy(x, seed):
+    return x + 0.05 * np.std(x) * np.random.default_rng(seed).standard_normal(x.size)
+
+
+@pytest.mark.parametrize(
+    "fs, width, zeta",
+    [(48_000.0, 0.5e-3, 0.02), (48_000.0, 0.3e-3, 0.02), (12_000.0, 0.3e-3, 0.05)],
+)
+def test_interval_behind_a_known_path_is_the_interval_without_it(fs, width, zeta):
+    # A lightly damped mode between the events and the sensor: the whitening flattens its
+    # magnitude but keeps its phase, so the plain read misses the interval (48 kHz) or
+    # reads the ringing as one (12 kHz, where the pair is unresolved); with the path's
+    # phase taken out, the read is the read of the impulses themselves.
+    rpm = 1750.0
+    x = _entry_exit_pairs(fs, rpm, width)
+    path = TransferPath(np.asarray([3200.0]), np.asarray([zeta]), np.asarray([1.0]))
+    sensor = _noisy(np.asarray(apply_path(x, fs, path)), seed=1)
+    direct = entry_exit_interval(_noisy(x, seed=1), fs, rpm)
+    plain = entry_exit_interval(sensor, fs, rpm)
+    behind = entry_exit_interval(sensor, fs, rpm, path_response=path.response)
+    assert behind.resolved == direct.resolved
+    assert not (plain.resolved and abs(plain.width_m / width - 1) < 0.1)
+    if direct.resolved:
+        assert behind.width_m == pytest.approx(width, rel=0.05)
+        assert behind.width_m == pytest.approx(direct.width_m, rel=0.02)
 
 
 def test_interval_refuses_bad_input():

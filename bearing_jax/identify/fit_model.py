@@ -5,8 +5,9 @@
 test rig: the ball profile (an EDM pit is far deeper than a ball can sink into it, so the
 ball sees its effective drop, `defects.ball_drop`), a transfer path from the housing to the
 sensor fitted with the defect (`transfer_path`: one mode, started from the recording's own PSD
-peak, so no rig's resonance is built in), and the model-free entry-exit interval as one residual
-where the sample rate resolves it (`IdentifyOptions.interval_prior`) (docs/identification.md).
+peak, so no rig's resonance is built in), and the model-free entry-exit interval, read behind
+the path's start, as one residual where the sample rate resolves it
+(`IdentifyOptions.interval_prior`) (docs/identification.md).
 `FitModel.cwru()` is the rig model of one laboratory, the CWRU drive end: its fault resonance
 as a housing resonator inside the ODE, which sizes the CWRU records better than the fitted path
 does (measured, docs/identification.md); `bearing-jax identify` fits a CWRU catalog record with

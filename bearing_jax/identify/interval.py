@@ -22,6 +22,7 @@ the table is in identify/README.md); the 0.007" pits at 12 kHz are unresolved.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import equinox as eqx
 import jax
@@ -45,6 +46,9 @@ DEFAULT_MAX_WIDTH = 0.8e-3
 BAND_LO_HZ = 500.0
 BAND_HI_FRACTION = 0.45
 MIN_PROMINENCE = 0.02  # of the normalised autocorrelation, above the dip before the peak
+
+PathResponse = Callable[[np.ndarray], np.ndarray]
+"""A transfer path's complex frequency response: frequencies (Hz) to response."""
 
 
 class EntryExitInterval(eqx.Module):
@@ -87,23 +91,30 @@ def rolling_speed(geometry: BearingGeometry, rpm: float) -> float:
 
 
 @jax.jit
-def _whitened_envelope_autocorrelation(windows: jax.Array, keep: jax.Array) -> jax.Array:
+def _whitened_envelope_autocorrelation(
+    windows: jax.Array, keep: jax.Array, path_phase: jax.Array
+) -> jax.Array:
     # Pre-whiten (unit magnitude, phase kept) within the kept band only: whitening the
     # anti-aliasing filter's roll-off near Nyquist would turn its noise into a spurious
-    # short-lag ringing (measured on the healthy 48 kHz record 97).
+    # short-lag ringing (measured on the healthy 48 kHz record 97). `path_phase` (unit
+    # magnitude) is divided out with the magnitude.
     n = windows.shape[-1]
     spec = jnp.fft.rfft(windows, axis=-1)
     mag = jnp.abs(spec)
-    white = jnp.where(keep & (mag > 0), spec / jnp.where(mag > 0, mag, 1.0), 0.0)
+    unit = spec / jnp.where(mag > 0, mag, 1.0)
+    white = jnp.where(keep & (mag > 0), unit * jnp.conj(path_phase), 0.0)
     e = jnp.abs(sig.analytic_signal(jnp.fft.irfft(white, n=n, axis=-1))) ** 2
     e = e - jnp.mean(e, axis=-1, keepdims=True)
     ac = jnp.fft.irfft(jnp.abs(jnp.fft.rfft(e, 2 * n, axis=-1)) ** 2, axis=-1)
     return jnp.mean(ac / ac[..., :1], axis=0)
 
 
-def _whitened_autocorrelation(x: np.ndarray, fs: float, window_s: float) -> np.ndarray:
+def _whitened_autocorrelation(
+    x: np.ndarray, fs: float, window_s: float, path_response: PathResponse | None = None
+) -> np.ndarray:
     """The whitened squared-envelope autocorrelation of recording `x`, averaged over
-    50 %-overlapping windows of `window_s` seconds (lag 0 first, normalised to 1 there)."""
+    50 %-overlapping windows of `window_s` seconds (lag 0 first, normalised to 1 there), with
+    the phase of `path_response` (where given) taken out with the magnitude."""
     if x.ndim != 1 or not np.all(np.isfinite(x)):
         raise ValueError("the recording must be one finite channel (1-D)")
     n = min(int(round(window_s * fs)), x.size)
@@ -111,7 +122,11 @@ def _whitened_autocorrelation(x: np.ndarray, fs: float, window_s: float) -> np.n
     windows = jnp.asarray(np.stack([x[s : s + n] for s in starts]))
     freqs = np.fft.rfftfreq(n, 1.0 / fs)
     keep = jnp.asarray((freqs >= BAND_LO_HZ) & (freqs <= BAND_HI_FRACTION * fs))
-    return np.asarray(_whitened_envelope_autocorrelation(windows, keep))
+    phase = np.ones(freqs.size, dtype=complex)
+    if path_response is not None:
+        h = np.asarray(path_response(freqs), dtype=complex)
+        phase = np.where(np.abs(h) > 0, h / np.where(np.abs(h) > 0, np.abs(h), 1.0), 1.0)
+    return np.asarray(_whitened_envelope_autocorrelation(windows, keep, jnp.asarray(phase)))
 
 
 def _peaks(ac: np.ndarray, max_lag: int) -> list[int]:
@@ -134,10 +149,19 @@ def _refined(ac: np.ndarray, best: int) -> tuple[float, float]:
     return best + float(np.clip(shift, -0.5, 0.5)), float(b)
 
 
-def _read(signal, fs, rpm, bearing="6205", max_width=DEFAULT_MAX_WIDTH, window_s=0.2):
+def _read(
+    signal,
+    fs,
+    rpm,
+    bearing="6205",
+    max_width=DEFAULT_MAX_WIDTH,
+    window_s=0.2,
+    path_response: PathResponse | None = None,
+):
     """The whitened autocorrelation of a recording, the rolling speed (m/s) and the lags of
     the autocorrelation's peaks up to a `max_width` defect's, highest first."""
-    ac = _whitened_autocorrelation(np.asarray(signal, dtype=np.float64), fs, window_s)
+    x = np.asarray(signal, dtype=np.float64)
+    ac = _whitened_autocorrelation(x, fs, window_s, path_response)
     speed = rolling_speed(resolve_bearing(bearing), float(rpm))
     return ac, speed, _peaks(ac, int(math.ceil(max_width / speed * fs)) + 1)
 
@@ -150,6 +174,7 @@ def entry_exit_interval(
     bearing: BearingGeometry | str = "6205",
     max_width: float = DEFAULT_MAX_WIDTH,
     window_s: float = 0.2,
+    path_response: PathResponse | None = None,
 ) -> EntryExitInterval:
     """Read the entry-exit interval of a race defect from a recording (1-D, any units).
 
@@ -157,8 +182,14 @@ def entry_exit_interval(
     `window_s` seconds; the interval is its highest local maximum between `MIN_LAG_SAMPLES`
     samples and the lag of a `max_width` defect that stands `MIN_PROMINENCE` above the dip
     before it, refined by a parabola through the three samples around it.
+
+    `path_response` (a callable: frequencies in Hz to the complex response, such as
+    `TransferPath.response`) is a transfer path known or estimated between the defect and the
+    sensor: its phase is taken out with the magnitude. The whitening alone flattens a
+    resonance's magnitude but keeps its phase, whose ringing a lightly damped mode turns into a
+    peak a few samples out (docs/identification.md).
     """
-    ac, speed, peaks = _read(signal, fs, rpm, bearing, max_width, window_s)
+    ac, speed, peaks = _read(signal, fs, rpm, bearing, max_width, window_s, path_response)
     min_width = MIN_LAG_SAMPLES / fs * speed
     if not peaks:
         nan = math.nan

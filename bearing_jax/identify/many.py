@@ -297,7 +297,9 @@ def joint_evaluators(
     fit = options.transfer_path
     if fit is not None and fit.start is None and not fit.fixed:
         start = shared_path_start([e.path_start() for e in evaluators])
-        evaluators = [e.with_path_start(start) for e in evaluators]
+        evaluators = [
+            e.with_path_start(start, x, options) for e, x in zip(evaluators, xs, strict=True)
+        ]
     return tuple(evaluators)
 
 

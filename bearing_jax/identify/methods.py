@@ -16,6 +16,10 @@ import equinox as eqx
 import numpy as np
 import optax
 
+# Levenberg-Marquardt's damping scale is never below this share of the largest diagonal entry
+# of J^T J (as MINPACK's lmder keeps its scale from falling to zero, More 1978).
+DAMPING_SCALE_FLOOR = 1e-6
+
 
 class AbstractFitMethod(eqx.Module):
     """A fit method: the step from (J, r), and what it keeps between iterations (its state)."""
@@ -81,7 +85,15 @@ class LevenbergMarquardt(AbstractFitMethod):
 
     def direction(self, jacobian, residuals, state):
         jtj = jacobian.T @ jacobian
-        damped = jtj + state * np.diag(np.diag(jtj)) + self.regularisation * np.eye(jtj.shape[0])
+        # The damping's scale per parameter: diag(J^T J), floored at `DAMPING_SCALE_FLOOR` of
+        # its largest entry. A parameter the residuals barely see (a sigmoid near its box's
+        # edge) would otherwise keep a step of its gradient over `regularisation` at any
+        # damping, and the global clip (`trust_radius`) would shrink every other
+        # parameter's step to nothing (measured: a joint fit whose d_r sat at the box's
+        # edge in 11 recordings rejected every trial).
+        scale = np.diag(jtj)
+        scale = np.maximum(scale, DAMPING_SCALE_FLOOR * np.max(scale))
+        damped = jtj + state * np.diag(scale) + self.regularisation * np.eye(jtj.shape[0])
         return np.linalg.solve(damped, jacobian.T @ residuals)
 
     def keeps(self, new_loss, loss):

@@ -65,7 +65,9 @@ class IdentifyOptions(eqx.Module):
         interval_prior: where the recording resolves an entry-exit interval
             (`interval.entry_exit_interval`), add the model-free width it implies to the loss
             as one residual, (width - w_interval) / sigma with sigma = 10 % of it and the
-            read-out's resolution. Off by default: for a recording of this model the spectral
+            read-out's resolution; with a `transfer_path`, read with the phase of its start
+            (or of its fixed path) taken out (`entry_exit_interval(path_response=...)`). Off
+            by default: for a recording of this model the spectral
             features are far more precise; on real records they are confounded by the
             transfer path, and the interval is not.
         interval_scan: the most extra starts scanned across the widths around each of the

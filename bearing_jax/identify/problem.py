@@ -397,15 +397,37 @@ def canonical_step_rpm(rpm: float, fs: float, step_deg: float, n_sub: int | None
     return (n_sub - 0.5) * step_deg / (6.0 * internal)
 
 
-def _interval_prior(x, fs, rpm, geometry, options: IdentifyOptions) -> dict:
-    nan = jnp.asarray(math.nan)
+def _unresolved_interval() -> dict:
+    """A `Problem`'s interval prior fields where there is none (its residual is then 0)."""
+    return {"interval_width": jnp.asarray(math.nan), "interval_sigma": jnp.asarray(1.0)}
+
+
+def _interval_prior(x, fs, rpm, geometry, options: IdentifyOptions, path=None) -> dict:
+    """The interval prior's `Problem` fields for recording x: the width the entry-exit
+    interval implies and its error, or nan where the prior is off or the interval unresolved.
+    With a transfer path (the fit's start or its fixed path) the interval is read with the
+    path's phase taken out (`entry_exit_interval(path_response=...)`)."""
     if not options.interval_prior:
-        return {"interval_width": nan, "interval_sigma": jnp.asarray(1.0)}
-    iv = entry_exit_interval(x, fs, rpm, bearing=geometry)
+        return _unresolved_interval()
+    response = None if path is None else path.response
+    iv = entry_exit_interval(x, fs, rpm, bearing=geometry, path_response=response)
     if not iv.resolved:
-        return {"interval_width": nan, "interval_sigma": jnp.asarray(1.0)}
+        return _unresolved_interval()
     sigma = math.hypot(iv.width_std_m, INTERVAL_RELATIVE_ERROR * iv.width_m)
     return {"interval_width": jnp.asarray(iv.width_m), "interval_sigma": jnp.asarray(sigma)}
+
+
+def with_interval_prior(problem: Problem, x, path_u0, options: IdentifyOptions) -> Problem:
+    """`problem` with its interval prior read from recording x behind its transfer path's
+    start (`path_u0`, unconstrained) or fixed path, if any (`_interval_prior`)."""
+    u0 = jnp.concatenate([jnp.zeros(problem.bounds.n_params), jnp.asarray(path_u0)])
+    path = problem.path(u0) if problem.has_path else None
+    prior = _interval_prior(x, problem.fs, float(problem.rpm), problem.geometry, options, path)
+    return eqx.tree_at(
+        lambda q: (q.interval_width, q.interval_sigma),
+        problem,
+        (prior["interval_width"], prior["interval_sigma"]),
+    )
 
 
 def _path_settings(x, fs, fit: TransferPathFit | None, spec: FeatureSpec, settle: float) -> dict:
@@ -519,7 +541,7 @@ class Evaluator(eqx.Module):
             step_deg=step_deg,
             settle=float(options.settle),
             rpm=jnp.asarray(rpm),
-            **_interval_prior(x, fs, rpm, geometry, options),
+            **_unresolved_interval(),
             **path,
         )
         compiling = None
@@ -533,6 +555,7 @@ class Evaluator(eqx.Module):
         fit = options.transfer_path
         if fit is not None and fit.start is None and not fit.fixed:
             problem, path_u0 = _housing_path_start(x, problem, recorded, fit, options, path_u0)
+        problem = with_interval_prior(problem, x, path_u0, options)
         return cls(problem, recorded, path_u0, compiling)
 
     def wait_compiled(self) -> None:
@@ -540,11 +563,14 @@ class Evaluator(eqx.Module):
         if self.compiling is not None:
             self.compiling()
 
-    def with_path_start(self, start: TransferPath) -> Evaluator:
-        """This evaluator with its fitted path started at `start` (its box around it)."""
+    def with_path_start(self, start: TransferPath, signal, options: IdentifyOptions) -> Evaluator:
+        """This evaluator of recording `signal` with its fitted path started at `start` (its
+        box around it) and its interval prior read again behind it (`options`' prior)."""
         box = PathBox.around(start, self.problem.fs)
         problem = eqx.tree_at(lambda q: q.path_box, self.problem, box)
-        return Evaluator(problem, self.recorded, np.asarray(path_to_unconstrained(start, box)))
+        path_u0 = np.asarray(path_to_unconstrained(start, box))
+        x = np.asarray(signal, dtype=np.float64)
+        return Evaluator(with_interval_prior(problem, x, path_u0, options), self.recorded, path_u0)
 
     def path_start(self) -> TransferPath | None:
         """The fitted path's start (None without one)."""
