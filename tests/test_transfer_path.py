@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 import bearing_jax as bj
-from bearing_jax.identify import FitModel, IdentifyOptions, identify
+from bearing_jax.identify import Bounds, FitModel, IdentifyOptions, identify
 from bearing_jax.identify import transfer_path as tp
+from bearing_jax.identify.loss import LossWeights
 from bearing_jax.identify.problem import Evaluator, simulate_features
 from bearing_jax.identify.transfer_path import PathBox, TransferPath, TransferPathFit, apply_path
 
@@ -207,3 +208,30 @@ def test_identify_fits_a_resonance_it_is_not_told(resonant_recording, tmp_path):
     assert any(t.startswith("Raw-spectrum lines (loss ") for t in titles)
     assert any(t.startswith("Spectrum shape (loss ") and "kHz" in t for t in titles)
     assert (tmp_path / "fit.png").stat().st_size > 10_000
+
+
+def test_a_misfit_behind_one_reading_of_the_paths_start_is_fitted_behind_the_other():
+    # A 1.13 mm inner-race spall behind a 3.67 kHz resonator the fit is not told, at 3 dB
+    # (identify/coverage.py's 12 kHz case 17): the loss at the default defect start prefers
+    # the path read over the housing's strong band, and the fit behind it ends in another
+    # valley (+158 %, loss 29); behind the whole band's reading the width comes out within 10 %.
+    width, depth, rpm = 1.1309858e-3, 48.97e-6, 1707.1210
+    resonator = bj.Resonator(frequency_hz=3672.843, damping_ratio=0.045342)
+    defect = bj.InnerRaceDefect(width, depth, profile="ball")
+    params = bj.ModelParameters(resonator=resonator)
+    x = bj.simulate(defect, rpm=rpm, duration=0.5, fs=FS, params=params).signal
+    x = np.asarray(bj.add_sensor_noise(x, snr_db=3.0, seed=1696939117))
+    options = IdentifyOptions(
+        sim_duration=5 * 60.0 / rpm,
+        profile="ball",
+        interval_scan=4,
+        transfer_path=TransferPathFit(1),
+    )
+    bounds = Bounds.for_bearing("6205", "inner")
+    evaluator = Evaluator.create(
+        x, FS, rpm, "inner", "6205", bj.ModelParameters(), bounds, LossWeights(), options, None
+    )
+    assert len(evaluator.other_path_starts) == 1
+    fit = identify(x, FS, rpm, fault="inner", options=options)
+    assert fit.refined_starts >= 1
+    assert fit.width == pytest.approx(width, rel=0.1)

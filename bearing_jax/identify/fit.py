@@ -43,6 +43,7 @@ the loss stays within it up to an edge).
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import math
 import time
@@ -200,9 +201,14 @@ def identify(
     evaluator.wait_compiled()
     losses = _start_losses(evaluator, starts)
     first = _minimise(evaluator, starts[int(np.argmin(losses))], options, progress)
-    (u, ev, history, converged), refined = refine(
-        evaluator, starts, losses, first, options, progress
+    evaluator, starts, losses, first, switched = other_path_start(
+        evaluator, signal, starts, losses, first, options, progress
     )
+    budget = dataclasses.replace(options, refine_starts=options.refine_starts - switched)
+    (u, ev, history, converged), refined = refine(
+        evaluator, starts, losses, first, budget, progress
+    )
+    refined += switched
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
     own = np.asarray(u)[: bounds.n_params]
     laplace = laplace_std(J, r, u, bounds)
@@ -231,6 +237,44 @@ def needs_refining(loss: float, median: float | None = None) -> bool:
     if not loss > MISFIT_LOSS:
         return False
     return median is None or not math.isfinite(median) or loss > SET_OUTLIER_RATIO * median
+
+
+def other_path_start(
+    evaluator: Evaluator,
+    signal,
+    starts: np.ndarray,
+    losses: np.ndarray,
+    fit: tuple,
+    options: IdentifyOptions,
+    progress=None,
+) -> tuple[Evaluator, np.ndarray, np.ndarray, tuple, int]:
+    """Where `fit` (from the best-ranked of `starts`, ranked by their `losses`) ends above
+    `needs_refining`'s level and the recording gave the fitted path another start
+    (`Evaluator.other_path_starts`: the other reading of its spectrum), the defect's starts are
+    ranked again behind that path and fitted from the best; that fit replaces `fit`, with the
+    evaluator, starts and losses behind its path, where its loss is lower by more than `fit`'s
+    2-std rise (`_significant_drop`). At most `options.refine_starts` such fits. Returns the
+    evaluator, starts, losses and fit kept, and the number of further fits.
+
+    The path's start is chosen by the loss at the default defect start, which far from the
+    defect's valley can prefer the wrong reading (measured on `identify/coverage.py`'s 12 kHz
+    case 17, a 1.13 mm inner-race spall behind a 3.7 kHz resonator at 3 dB: the fit behind the
+    reading over the housing's strong band ends at +158 % and loss 29, behind the whole band's
+    at +5.8 % and loss 5.0)."""
+    others = evaluator.other_path_starts[: max(options.refine_starts, 0)]
+    kept, tried = (evaluator, starts, losses, fit), 0
+    rows = np.asarray(starts)[:, : evaluator.problem.bounds.n_params]
+    for start in others:
+        if not needs_refining(kept[3][2][-1]):
+            break
+        other = evaluator.with_path_start(start, signal, options)
+        other_starts = other.with_path(rows)
+        other_losses = _start_losses(other, other_starts)
+        other_fit = _minimise(other, other_starts[int(np.argmin(other_losses))], options, progress)
+        tried += 1
+        if other_fit[2][-1] < kept[3][2][-1] - _significant_drop(kept[3]):
+            kept = (other, other_starts, other_losses, other_fit)
+    return (*kept, tried)
 
 
 def refine(

@@ -452,30 +452,32 @@ def _housing_path_start(x, problem: Problem, recorded: Features, fit, options, p
     (`start_loss`, the program that ranks the fit's starts): the housing's spectral nulls pass
     for a peak of the path where noise fills them, and a structural mode the model lacks lies
     where the housing is weak (where both readings give the same path, it is taken without
-    a loss). Returns the problem with its path box around the start, and the start's
-    unconstrained numbers."""
+    a loss). Returns the problem with its path box around the start, the start's
+    unconstrained numbers, and the other reading's path (none where both agree), which
+    `fit.other_path_start` fits from where the fit behind the first ends as a misfit."""
     w0, d0 = options.start
     u0 = to_unconstrained(w0, d0, problem.bounds, problem.rpm, problem.rpm)
     housing = np.asarray(_housing_signal(jnp.concatenate([u0, path_u0]), problem))
     housing = housing[problem.n_settle :]
     read = dict(housing=housing, direct=fit.direct)
     band_lo = problem.spec.band_lo_hz
-    candidates, seen = [], []
+    candidates = []
     for reach in (None, HOUSING_RANGE_DB):
         start = path_start(x, problem.fs, fit.n_modes, band_lo, housing_range_db=reach, **read)
-        if any(bool(eqx.tree_equal(start, other)) for other in seen):
+        if any(bool(eqx.tree_equal(start, other)) for other, _, _ in candidates):
             continue  # both readings found the same path
-        seen.append(start)
         box = PathBox.around(start, problem.fs)
         candidate = eqx.tree_at(lambda q: q.path_box, problem, box)
-        candidates.append((candidate, np.asarray(path_to_unconstrained(start, box))))
+        candidates.append((start, candidate, np.asarray(path_to_unconstrained(start, box))))
     if len(candidates) == 1:
-        return candidates[0]
+        return candidates[0][1], candidates[0][2], ()
     losses = [
         float(start_loss(jnp.concatenate([u0, start_u]), candidate, recorded))
-        for candidate, start_u in candidates
+        for _, candidate, start_u in candidates
     ]
-    return candidates[int(np.argmin(losses))]
+    order = np.argsort(losses, kind="stable")
+    _, best, best_u = candidates[order[0]]
+    return best, best_u, tuple(candidates[i][0] for i in order[1:])
 
 
 class Evaluator(eqx.Module):
@@ -488,6 +490,8 @@ class Evaluator(eqx.Module):
     path_u0: np.ndarray = eqx.field(default_factory=lambda: np.zeros(0))
     # `compile_ahead`'s wait(), or None where nothing compiles in the background.
     compiling: Callable[[], None] | None = eqx.field(static=True, default=None)
+    # The fitted path's other start read from the recording (`_housing_path_start`), if any.
+    other_path_starts: tuple[TransferPath, ...] = ()
 
     @classmethod
     def create(
@@ -552,11 +556,13 @@ class Evaluator(eqx.Module):
         recorded = _recording_features(
             samples, fs, jnp.asarray(rpm), geometry, spec, n_window, options.coherent_raw_lines
         )
-        fit = options.transfer_path
+        fit, others = options.transfer_path, ()
         if fit is not None and fit.start is None and not fit.fixed:
-            problem, path_u0 = _housing_path_start(x, problem, recorded, fit, options, path_u0)
+            problem, path_u0, others = _housing_path_start(
+                x, problem, recorded, fit, options, path_u0
+            )
         problem = with_interval_prior(problem, x, path_u0, options)
-        return cls(problem, recorded, path_u0, compiling)
+        return cls(problem, recorded, path_u0, compiling, others)
 
     def wait_compiled(self) -> None:
         """Wait for the programs of `compile_ahead`, if any."""
