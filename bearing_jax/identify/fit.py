@@ -25,8 +25,10 @@ entry and exit events' spectra beat at 1 / interval, so a few per cent off the w
 lines' pattern is another one), which a spread across the box does not find. The loss at a start
 far from the optimum does not order the valleys by their minima, so where the fit from the best
 start ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone, also
-far above the median of the set's, `result.SET_OUTLIER_RATIO`), the next-best ranked starts
-whose widths lie outside the finished fits' neighbourhoods are fitted too, at most
+far above the median of the set's, `result.SET_OUTLIER_RATIO`), further fits follow: in
+`identify` first from the best start behind the transfer path's other start, where the
+recording's spectrum read two (`other_path_start`), then from the next-best ranked starts
+whose widths lie outside the finished fits' neighbourhoods, at most
 `IdentifyOptions.refine_starts` of them, until one ends below that level, and a further fit is
 kept where its loss is lower by more than the kept fit's 2-std rise (`refine`); a fit that ends
 below the level runs from its best start alone.
@@ -43,7 +45,6 @@ the loss stays within it up to an edge).
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import math
 import time
@@ -204,9 +205,8 @@ def identify(
     evaluator, starts, losses, first, switched = other_path_start(
         evaluator, signal, starts, losses, first, options, progress
     )
-    budget = dataclasses.replace(options, refine_starts=options.refine_starts - switched)
     (u, ev, history, converged), refined = refine(
-        evaluator, starts, losses, first, budget, progress
+        evaluator, starts, losses, first, options, progress
     )
     refined += switched
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
@@ -253,15 +253,16 @@ def other_path_start(
     (`Evaluator.other_path_starts`: the other reading of its spectrum), the defect's starts are
     ranked again behind that path and fitted from the best; that fit replaces `fit`, with the
     evaluator, starts and losses behind its path, where its loss is lower by more than `fit`'s
-    2-std rise (`_significant_drop`). At most `options.refine_starts` such fits. Returns the
-    evaluator, starts, losses and fit kept, and the number of further fits.
+    2-std rise (`_significant_drop`). None with `options.refine_starts` 0; otherwise these
+    fits come before and besides `refine`'s. Returns the evaluator, starts, losses and fit
+    kept, and the number of further fits.
 
     The path's start is chosen by the loss at the default defect start, which far from the
     defect's valley can prefer the wrong reading (measured on `identify/coverage.py`'s 12 kHz
     case 17, a 1.13 mm inner-race spall behind a 3.7 kHz resonator at 3 dB: the fit behind the
     reading over the housing's strong band ends at +158 % and loss 29, behind the whole band's
     at +5.8 % and loss 5.0)."""
-    others = evaluator.other_path_starts[: max(options.refine_starts, 0)]
+    others = evaluator.other_path_starts if options.refine_starts > 0 else ()
     kept, tried = (evaluator, starts, losses, fit), 0
     rows = np.asarray(starts)[:, : evaluator.problem.bounds.n_params]
     for start in others:

@@ -75,13 +75,13 @@ class IdentifyOptions(eqx.Module):
             (nor with `n_starts` 1).
         refine_starts: the most further starts fitted where the fit from the best-ranked start
             ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone
-            also above `result.SET_OUTLIER_RATIO` times the median of the set's): first, in
-            `identify`, the best-ranked start behind the fitted path's other start where the
-            recording's spectrum gave two (`fit.other_path_start`), then the next-best ranked
-            starts whose width lies outside every finished fit's neighbourhood (`fit.refine`),
-            until one ends below that level; a further fit is kept where
+            also above `result.SET_OUTLIER_RATIO` times the median of the set's): the
+            next-best ranked starts whose width lies outside every finished fit's neighbourhood
+            (`fit.refine`), until one ends below that level; a further fit is kept where
             its loss is lower by more than the kept fit's 2-std rise (as `ProfileStd` reads
-            it). 0: none. A fit that ends below it runs no further start.
+            it). Before them, in `identify`, one more from the best-ranked start behind the
+            fitted path's other start, where the recording's spectrum read two
+            (`fit.other_path_start`). 0: none. A fit that ends below it runs no further start.
         transfer_path: the transfer path from the housing to the sensor fitted with the
             defect (`transfer_path.TransferPathFit`: a few modes, started from the
             recording's PSD peaks); None: the simulated channel is compared as it is.
