@@ -184,7 +184,8 @@ def identify(
         options: see `IdentifyOptions` (None: its defaults).
         spec: the features read (default: `FeatureSpec.for_recording`).
         progress: called as progress(iteration, loss) after each iteration (iteration 0:
-            the start chosen; again for each further start refined, `refine`).
+            the start chosen; again for each further start fitted, `other_path_start` and
+            `refine`).
     """
     t_start = time.perf_counter()
     fs, rpm = float(fs), float(rpm)

@@ -125,7 +125,8 @@ def _whitened_autocorrelation(
     phase = np.ones(freqs.size, dtype=complex)
     if path_response is not None:
         h = np.asarray(path_response(freqs), dtype=complex)
-        phase = np.where(np.abs(h) > 0, h / np.where(np.abs(h) > 0, np.abs(h), 1.0), 1.0)
+        mag = np.abs(h)
+        phase = np.where(mag > 0, h / np.where(mag > 0, mag, 1.0), 1.0)
     return np.asarray(_whitened_envelope_autocorrelation(windows, keep, jnp.asarray(phase)))
 
 

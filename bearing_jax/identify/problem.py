@@ -417,19 +417,6 @@ def _interval_prior(x, fs, rpm, geometry, options: IdentifyOptions, path=None) -
     return {"interval_width": jnp.asarray(iv.width_m), "interval_sigma": jnp.asarray(sigma)}
 
 
-def with_interval_prior(problem: Problem, x, path_u0, options: IdentifyOptions) -> Problem:
-    """`problem` with its interval prior read from recording x behind its transfer path's
-    start (`path_u0`, unconstrained) or fixed path, if any (`_interval_prior`)."""
-    u0 = jnp.concatenate([jnp.zeros(problem.bounds.n_params), jnp.asarray(path_u0)])
-    path = problem.path(u0) if problem.has_path else None
-    prior = _interval_prior(x, problem.fs, float(problem.rpm), problem.geometry, options, path)
-    return eqx.tree_at(
-        lambda q: (q.interval_width, q.interval_sigma),
-        problem,
-        (prior["interval_width"], prior["interval_sigma"]),
-    )
-
-
 def _path_settings(x, fs, fit: TransferPathFit | None, spec: FeatureSpec, settle: float) -> dict:
     """The `Problem` fields of transfer path `fit` for recording x, and its unconstrained
     start (`path_u0`)."""
@@ -561,8 +548,8 @@ class Evaluator(eqx.Module):
             problem, path_u0, others = _housing_path_start(
                 x, problem, recorded, fit, options, path_u0
             )
-        problem = with_interval_prior(problem, x, path_u0, options)
-        return cls(problem, recorded, path_u0, compiling, others)
+        evaluator = cls(problem, recorded, path_u0, compiling, others)
+        return evaluator.with_interval_prior(x, options)
 
     def wait_compiled(self) -> None:
         """Wait for the programs of `compile_ahead`, if any."""
@@ -575,11 +562,20 @@ class Evaluator(eqx.Module):
         box = PathBox.around(start, self.problem.fs)
         problem = eqx.tree_at(lambda q: q.path_box, self.problem, box)
         path_u0 = np.asarray(path_to_unconstrained(start, box))
+        return Evaluator(problem, self.recorded, path_u0).with_interval_prior(signal, options)
+
+    def with_interval_prior(self, signal, options: IdentifyOptions) -> Evaluator:
+        """This evaluator with its interval prior read from recording `signal` behind its
+        transfer path's start or fixed path, if any (`_interval_prior`)."""
+        q = self.problem
         x = np.asarray(signal, dtype=np.float64)
-        return Evaluator(with_interval_prior(problem, x, path_u0, options), self.recorded, path_u0)
+        prior = _interval_prior(x, q.fs, float(q.rpm), q.geometry, options, self.path_start())
+        fields = (prior["interval_width"], prior["interval_sigma"])
+        problem = eqx.tree_at(lambda p: (p.interval_width, p.interval_sigma), q, fields)
+        return eqx.tree_at(lambda e: e.problem, self, problem)
 
     def path_start(self) -> TransferPath | None:
-        """The fitted path's start (None without one)."""
+        """The fitted path's start, the fixed path, or None without a path."""
         return self.problem.path(
             jnp.asarray(self.with_path(np.zeros(self.problem.bounds.n_params))[0])
         )
