@@ -274,7 +274,7 @@ def other_path_start(
         other_losses = _start_losses(other, other_starts)
         other_fit = _minimise(other, other_starts[int(np.argmin(other_losses))], options, progress)
         tried += 1
-        if other_fit[2][-1] < kept[3][2][-1] - _significant_drop(kept[3]):
+        if _replaces(other_fit, kept[3]):
             kept = (other, other_starts, other_losses, other_fit)
     return (*kept, tried)
 
@@ -317,9 +317,15 @@ def refine(
         other = _minimise(evaluator, starts[i], options, progress)
         refined += 1
         spans.append(_neighbourhood(evaluator, starts[i], other[0]))
-        if other[2][-1] < best[2][-1] - _significant_drop(best):
+        if _replaces(other, best):
             best = other
     return best, refined
+
+
+def _replaces(other: tuple, kept: tuple) -> bool:
+    """Whether a further fit `other` replaces the fit `kept` (`_minimise`'s tuples): its final
+    loss is lower by more than `kept`'s 2-std rise (`_significant_drop`)."""
+    return other[2][-1] < kept[2][-1] - _significant_drop(kept)
 
 
 def _significant_drop(fit: tuple) -> float:

@@ -90,19 +90,23 @@ def rolling_speed(geometry: BearingGeometry, rpm: float) -> float:
     return omega * (big_d**2 - (d * cos_a) ** 2) / (4.0 * big_d)
 
 
+def _unit(z: jax.Array) -> jax.Array:
+    """z over its magnitude: its phase alone (1 where z is 0)."""
+    mag = jnp.abs(z)
+    return jnp.where(mag > 0, z / jnp.where(mag > 0, mag, 1.0), 1.0)
+
+
 @jax.jit
 def _whitened_envelope_autocorrelation(
-    windows: jax.Array, keep: jax.Array, path_phase: jax.Array
+    windows: jax.Array, keep: jax.Array, path_response: jax.Array
 ) -> jax.Array:
     # Pre-whiten (unit magnitude, phase kept) within the kept band only: whitening the
     # anti-aliasing filter's roll-off near Nyquist would turn its noise into a spurious
-    # short-lag ringing (measured on the healthy 48 kHz record 97). `path_phase` (unit
-    # magnitude) is divided out with the magnitude.
+    # short-lag ringing (measured on the healthy 48 kHz record 97). The path's phase
+    # (`path_response` at the window's frequencies; ones for none) is divided out too.
     n = windows.shape[-1]
     spec = jnp.fft.rfft(windows, axis=-1)
-    mag = jnp.abs(spec)
-    unit = spec / jnp.where(mag > 0, mag, 1.0)
-    white = jnp.where(keep & (mag > 0), unit * jnp.conj(path_phase), 0.0)
+    white = jnp.where(keep & (spec != 0), _unit(spec) * jnp.conj(_unit(path_response)), 0.0)
     e = jnp.abs(sig.analytic_signal(jnp.fft.irfft(white, n=n, axis=-1))) ** 2
     e = e - jnp.mean(e, axis=-1, keepdims=True)
     ac = jnp.fft.irfft(jnp.abs(jnp.fft.rfft(e, 2 * n, axis=-1)) ** 2, axis=-1)
@@ -122,12 +126,9 @@ def _whitened_autocorrelation(
     windows = jnp.asarray(np.stack([x[s : s + n] for s in starts]))
     freqs = np.fft.rfftfreq(n, 1.0 / fs)
     keep = jnp.asarray((freqs >= BAND_LO_HZ) & (freqs <= BAND_HI_FRACTION * fs))
-    phase = np.ones(freqs.size, dtype=complex)
-    if path_response is not None:
-        h = np.asarray(path_response(freqs), dtype=complex)
-        mag = np.abs(h)
-        phase = np.where(mag > 0, h / np.where(mag > 0, mag, 1.0), 1.0)
-    return np.asarray(_whitened_envelope_autocorrelation(windows, keep, jnp.asarray(phase)))
+    h = np.ones(freqs.size) if path_response is None else path_response(freqs)
+    h = jnp.asarray(np.asarray(h, dtype=complex))
+    return np.asarray(_whitened_envelope_autocorrelation(windows, keep, h))
 
 
 def _peaks(ac: np.ndarray, max_lag: int) -> list[int]:
