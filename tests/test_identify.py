@@ -357,7 +357,7 @@ def test_a_fit_whose_best_ranked_start_is_in_another_valley_is_refined(recording
     # neighbourhood (0.29 mm) ends at the truth, and the fit keeps it.
     ranked = fit_module._start_losses
     monkeypatch.setattr(fit_module, "_start_losses", lambda ev, starts: -ranked(ev, starts))
-    quick = dict(n_starts=3, interval_scan=0, max_iterations=8)
+    quick = dict(n_starts=3, interval_scan=0, width_grid=None, max_iterations=8)
     stuck = identify(
         recording, FS, RPM, fault="outer", options=IdentifyOptions(**quick, refine_starts=0)
     )
@@ -371,6 +371,35 @@ def test_a_fit_whose_best_ranked_start_is_in_another_valley_is_refined(recording
     assert fit.refined_starts == 1 and [i for i, _ in reports].count(0) == 2
     assert fit.loss < MISFIT_LOSS and abs(fit.width / TRUE_WIDTH - 1) < 0.02
     assert fit.as_dict()["refined_starts"] == 1
+
+
+def test_refine_takes_the_recordings_starts_and_the_width_grids_in_turns(monkeypatch):
+    # Three of the recording's own starts and three of the width grid, which rank better: the
+    # first fit started from the own best (0.3 mm); the further fits take the grid's best,
+    # then the own next, then the grid's next (by rank alone: the grid's three).
+    from types import SimpleNamespace
+
+    b = Bounds.for_bearing("6205", "outer")
+    evaluator = SimpleNamespace(problem=SimpleNamespace(bounds=b, rpm=RPM))
+    widths_mm = [0.3, 0.6, 2.0, 3.0, 5.0, 8.0]
+    rows = np.stack([fit_module.unconstrained(w * 1e-3, 3e-6, b, RPM) for w in widths_mm])
+    losses = np.array([50.0, 60.0, 70.0, 10.0, 20.0, 30.0])
+    families = np.repeat([0, 1], [3, 3])
+    fitted = []
+
+    def stays(ev, u, options, progress):  # every fit ends where it starts, a misfit
+        fitted.append(round(fit_module._width(ev, u) * 1e3, 3))
+        return u, SimpleNamespace(residuals=np.ones(8)), [2 * MISFIT_LOSS], True
+
+    monkeypatch.setattr(fit_module, "_minimise", stays)
+    first = stays(evaluator, rows[0], None, None)
+    options = IdentifyOptions(refine_starts=3)
+    for turns, expected in ((families, [3.0, 0.6, 5.0]), (None, [3.0, 5.0, 8.0])):
+        fitted.clear()
+        _, refined = fit_module.refine(
+            evaluator, rows, losses, first, options, families=turns, begun=0
+        )
+        assert refined == 3 and fitted == expected
 
 
 def test_only_a_fit_far_above_the_misfit_level_and_its_sets_median_is_refined():
@@ -414,7 +443,7 @@ def test_identify_compiles_once_for_recordings_of_one_shape(recording, monkeypat
     monkeypatch.setattr(problem_module, "simulate", counted)
     jax.clear_caches()
     other = bj.simulate(bj.OuterRaceDefect(0.3e-3, 3e-6), rpm=1740.0, duration=1.0, fs=FS)
-    quick = IdentifyOptions(n_starts=3, max_iterations=2, interval_scan=0)
+    quick = IdentifyOptions(n_starts=3, max_iterations=2, interval_scan=0, width_grid=None)
     first = identify(recording, FS, RPM, fault="outer", options=quick)
     n_first = len(traces)
     assert n_first == 2
@@ -814,6 +843,49 @@ def test_starts_scan_widths_around_a_spalls_entry_exit_interval():
     )
     for none in (IdentifyOptions(interval_scan=0), IdentifyOptions(n_starts=1)):
         assert len(_interval_scan(np.asarray(spall.signal), FS, RPM, G, b, none)) == 0
+
+
+def test_width_grid_finds_a_spall_whose_autocorrelation_has_no_peak_near_its_width():
+    # A 1 mm ball-profile outer-race spall at 1800 rpm: its events ring at the structure's low
+    # modes, so the whitened autocorrelation peaks only far from its width (measured: 3.8-11.8
+    # mm) and the interval scan's starts miss its valley: the fit from the best start ends in
+    # another valley (4.79 mm, loss 992). The loss across the width grid finds it, and a
+    # further start from the grid ends at the truth (measured 1.0000 mm, loss 1e-4).
+    from bearing_jax.identify.fit import SCAN_MIN_WIDTH, _interval_scan, width_grid
+    from bearing_jax.identify.interval import interval_candidates
+    from bearing_jax.identify.loss import LossWeights
+    from bearing_jax.identify.problem import Evaluator
+
+    width, rpm = 1e-3, 1800.0
+    x = bj.simulate(bj.OuterRaceDefect(width, 20e-6, profile="ball"), rpm=rpm, duration=0.4, fs=FS)
+    x = np.asarray(x.signal)
+    b = Bounds.for_bearing("6205", "outer")
+    options = IdentifyOptions(profile="ball", sim_duration=0.1)
+    peaks = interval_candidates(
+        x, FS, rpm, bearing=G, min_width=SCAN_MIN_WIDTH, max_width=b.width[1], count=4
+    )
+    scanned = [float(to_physical(jnp.asarray(u), b, rpm).width) for u in
+               _interval_scan(x, FS, rpm, G, b, options)]  # fmt: skip
+    assert np.all(np.abs(np.asarray(peaks) / width - 1) > 0.5)
+    assert np.all(np.abs(np.asarray(scanned) / width - 1) > 0.5)
+    evaluator = Evaluator.create(x, FS, rpm, "outer", "6205", None, b, LossWeights(), options, None)
+    rows, losses = width_grid(evaluator, options)
+    assert rows.shape[1] == b.n_params and len(rows) == len(losses)
+    best = float(to_physical(jnp.asarray(rows[np.argmin(losses)]), b, rpm).width)
+    assert abs(best / width - 1) < 0.15
+    fit = identify(x, FS, rpm, fault="outer", options=options)
+    assert abs(fit.width / width - 1) < 0.01 and fit.loss < MISFIT_LOSS
+    assert fit.refined_starts >= 1
+    without = identify(
+        x, FS, rpm, fault="outer", options=dataclasses.replace(options, width_grid=None)
+    )
+    assert abs(without.width / width - 1) > 0.5
+    # None, a single start, or a box that stops below the grid's range: no grid.
+    for none in (dataclasses.replace(options, width_grid=None), IdentifyOptions(n_starts=1)):
+        assert len(width_grid(evaluator, none)[0]) == 0
+    small = Bounds(width=(0.05e-3, SCAN_MIN_WIDTH))
+    small = Evaluator.create(x, FS, rpm, "outer", "6205", None, small, LossWeights(), options, None)
+    assert len(width_grid(small, options)[0]) == 0
 
 
 @pytest.mark.slow

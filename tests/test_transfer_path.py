@@ -191,7 +191,9 @@ def test_rig_model_fits_its_transfer_path_and_carries_no_resonance():
 def test_identify_fits_a_resonance_it_is_not_told(resonant_recording, tmp_path):
     # The fit starts the path at the recording's PSD peak and keeps it on the 4.2 kHz mode
     # while it fits the defect; the result and the CLI's JSON carry the fitted path.
-    settings = dict(n_starts=2, max_iterations=3, interval_scan=0, sim_duration=0.1)
+    settings = dict(
+        n_starts=2, max_iterations=3, interval_scan=0, width_grid=None, sim_duration=0.1
+    )
     fit = identify(
         resonant_recording, FS, RPM, fault="outer",
         options=IdentifyOptions(transfer_path=TransferPathFit(1), **settings),
@@ -215,6 +217,7 @@ def test_a_misfit_behind_one_reading_of_the_paths_start_is_fitted_behind_the_oth
     # (identify/coverage.py's 12 kHz case 17): the loss at the default defect start prefers
     # the path read over the housing's strong band, and the fit behind it ends in another
     # valley (+158 %, loss 29); behind the whole band's reading the width comes out within 10 %.
+    # The width grid is off, as it was where this was measured: its starts are not the point.
     width, depth, rpm = 1.1309858e-3, 48.97e-6, 1707.1210
     resonator = bj.Resonator(frequency_hz=3672.843, damping_ratio=0.045342)
     defect = bj.InnerRaceDefect(width, depth, profile="ball")
@@ -225,6 +228,7 @@ def test_a_misfit_behind_one_reading_of_the_paths_start_is_fitted_behind_the_oth
         sim_duration=5 * 60.0 / rpm,
         profile="ball",
         interval_scan=4,
+        width_grid=None,
         transfer_path=TransferPathFit(1),
     )
     bounds = Bounds.for_bearing("6205", "inner")

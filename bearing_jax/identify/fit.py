@@ -18,9 +18,9 @@ jitted once per recording shape (`problem`).
 Multi-start: the loss at several initial guesses is evaluated by one forward solver run each
 (no tangents: about 0.4 of a Jacobian run, measured), and the fit starts from the best. The guesses
 are the default start, a spread
-across the search box and, where the recording's entry-exit autocorrelation peaks at lags of
-defects wider than `SCAN_MIN_WIDTH` (a spall of millimetres), scans of widths around the
-highest few peaks (`_interval_scan`): a long defect's loss is a narrow valley in width (the
+across the search box and, where the box reaches past `SCAN_MIN_WIDTH` (a spall of
+millimetres), widths scanned around the highest few peaks of the recording's entry-exit
+autocorrelation (`_interval_scan`): a long defect's loss is a narrow valley in width (the
 entry and exit events' spectra beat at 1 / interval, so a few per cent off the width the
 lines' pattern is another one), which a spread across the box does not find. The loss at a start
 far from the optimum does not order the valleys by their minima, so where the fit from the best
@@ -28,7 +28,9 @@ start ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fi
 far above the median of the set's, `result.SET_OUTLIER_RATIO`), further fits follow: in
 `identify` first from the best start behind the transfer path's other start, where the
 recording's spectrum read two (`other_path_start`), then from the next-best ranked starts
-whose widths lie outside the finished fits' neighbourhoods, at most
+whose widths lie outside the finished fits' neighbourhoods, in turns with a grid of widths
+across the box scanned finely around its lowest minima (`with_width_grid`: the
+autocorrelation need not peak near a spall's width), at most
 `IdentifyOptions.refine_starts` of them, until one ends below that level, and a further fit is
 kept where its loss is lower by more than the kept fit's 2-std rise (`refine`); a fit that ends
 below the level runs from its best start alone.
@@ -111,6 +113,8 @@ SCAN_MIN_WIDTH = DEFAULT_MAX_WIDTH
 SCAN_PEAKS = 4
 SCAN_RANGE = (0.95, 1.35)
 SCAN_STEPS_PER_PERIOD = 3.0
+# The width grid's fine scan (`width_grid`): at most this many widths around each minimum.
+GRID_FINE_MOST = 32
 # Refining (`refine`): in `identify_many`, a recording's fit alone counts as out of its valley
 # only above `result.SET_OUTLIER_RATIO` times the median of the set's fits alone. A further
 # start is fitted only where its width lies outside every finished fit's neighbourhood: the
@@ -206,8 +210,10 @@ def identify(
     evaluator, starts, losses, first, switched = other_path_start(
         evaluator, signal, starts, losses, first, options, progress
     )
+    begun = int(np.argmin(losses))
+    starts, losses, families = with_width_grid(evaluator, starts, losses, first, options)
     (u, ev, history, converged), refined = refine(
-        evaluator, starts, losses, first, options, progress
+        evaluator, starts, losses, first, options, progress, families=families, begun=begun
     )
     refined += switched
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
@@ -279,6 +285,32 @@ def other_path_start(
     return (*kept, tried)
 
 
+def with_width_grid(
+    evaluator: Evaluator,
+    starts: np.ndarray,
+    losses: np.ndarray,
+    fit: tuple,
+    options: IdentifyOptions,
+    median: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`starts` (the default start, the spread across the box, the interval scan's) and their
+    `losses` with the width grid's rows and losses after them (`width_grid`), and which of the
+    two each row comes from (0 `starts`, 1 the grid). The grid is read only where `fit`, from
+    the best of `starts`, ends above `needs_refining`'s level (`median` as there): its starts
+    are for `refine`, never the first fit's. A grid start's loss, read at the scans' depth,
+    can rank above the start a small defect's fit needs, while the fit from it ends higher
+    (measured on
+    `identify/coverage.py`'s 48 kHz case 1, a 0.56 mm inner-race defect at 20 dB: from a grid
+    start +398 % at loss 101; from the spread -14 % at 2.4), and on a rig the model misfits
+    a spall's valley can lie lower than a small defect's by less than the misfit's 2-std rise
+    (CWRU 130: 3063 at 1.74 mm against 3100 at 0.10 mm, nominal 0.178 mm)."""
+    grid = np.zeros((0, np.shape(starts)[1])), np.zeros(0)
+    if needs_refining(fit[2][-1], median) and options.refine_starts > 0:
+        grid = width_grid(evaluator, options)
+    families = np.repeat([0, 1], [len(starts), len(grid[0])])
+    return np.concatenate([starts, grid[0]]), np.concatenate([losses, grid[1]]), families
+
+
 def refine(
     evaluator: Evaluator,
     starts: np.ndarray,
@@ -287,13 +319,19 @@ def refine(
     options: IdentifyOptions,
     progress=None,
     median: float | None = None,
+    families: np.ndarray | None = None,
+    begun: int | None = None,
 ) -> tuple[tuple, int]:
     """The fit kept from `starts` (rows, ranked by their `losses` at the start) and the
-    number of further starts fitted: `fit` (`_minimise`'s, from the best-ranked start) where
+    number of further starts fitted: `fit` (`_minimise`'s, from the best-ranked start, or
+    from row `begun` where given: the width grid's rows, `with_width_grid`, join after it) where
     it ends below `needs_refining`'s level (`median` as there); else fits from the next-best
     ranked starts follow, at most `options.refine_starts`, until one ends below that level,
     and a further fit replaces the one kept only where its loss is lower by more than the kept
-    fit's 2-std rise (`_significant_drop`). A start is skipped
+    fit's 2-std rise (`_significant_drop`). With `families` (`with_width_grid`'s) the
+    recording's own starts and the width grid's take turns, the grid's first: the grid holds
+    a hundred starts in many valleys, which by rank alone would take every further fit, and
+    its best is the start a spall's fit needs where the others missed it. A start is skipped
     where its width lies within a finished fit's neighbourhood (from that fit's start to its
     end, widened by `REFINE_APART` in log width: it would end in the same valley), or its
     loss is not finite.
@@ -306,6 +344,10 @@ def refine(
     if options.refine_starts < 1 or not needs_refining(fit[2][-1], median):
         return fit, 0
     order = np.argsort(losses, kind="stable")
+    if begun is not None:
+        order = np.concatenate([[begun], order[order != begun]])
+    if families is not None:
+        order = _in_turns(order, np.asarray(families))
     best, refined = fit, 0
     spans = [_neighbourhood(evaluator, starts[order[0]], fit[0])]
     for i in order[1:]:
@@ -320,6 +362,21 @@ def refine(
         if _replaces(other, best):
             best = other
     return best, refined
+
+
+def _in_turns(order: np.ndarray, families: np.ndarray) -> np.ndarray:
+    """`order` (row indices, best first) with its first row first, then the families in
+    turns, from the one after the first row's, each its rows in `order`'s order."""
+    kinds = sorted(set(families[order].tolist()))
+    first = int(families[order[0]])
+    queues = {f: [int(i) for i in order[1:] if families[i] == f] for f in kinds}
+    turn = kinds[kinds.index(first) + 1 :] + kinds[: kinds.index(first) + 1]
+    out = [int(order[0])]
+    while any(queues.values()):
+        for f in turn:
+            if queues[f]:
+                out.append(queues[f].pop(0))
+    return np.asarray(out)
 
 
 def _replaces(other: tuple, kept: tuple) -> bool:
@@ -614,7 +671,7 @@ def _interval_scan(signal, fs, rpm, geometry, bounds: Bounds, options: IdentifyO
         max_width=bounds.width[1],
         count=SCAN_PEAKS,
     )
-    step = rolling_speed(geometry, rpm) / (SCAN_STEPS_PER_PERIOD * BAND_HI_FRACTION * fs)
+    step = _scan_step(geometry, rpm, fs)
     widths = []
     for peak in peaks:
         lo = max(SCAN_RANGE[0] * peak, bounds.width[0])
@@ -624,9 +681,59 @@ def _interval_scan(signal, fs, rpm, geometry, bounds: Bounds, options: IdentifyO
             widths.extend(np.linspace(lo, hi, n))
     if not widths:
         return none
-    widths = np.asarray(widths)
+    return _scan_rows(np.asarray(widths), geometry, bounds, rpm)
+
+
+def _scan_step(geometry, rpm: float, fs: float) -> float:
+    """The scans' width step (m): the distance the contact point rolls in
+    1 / (`SCAN_STEPS_PER_PERIOD` f_hi), f_hi the highest frequency the features read."""
+    return rolling_speed(geometry, rpm) / (SCAN_STEPS_PER_PERIOD * BAND_HI_FRACTION * fs)
+
+
+def _scan_rows(widths: np.ndarray, geometry, bounds: Bounds, rpm: float) -> np.ndarray:
+    """Unconstrained rows at `widths` (m), each at the geometric mean of the box's lowest
+    depth and the depth a ball reaches at that width (the valley shows at any depth the ball
+    is unloaded at, measured)."""
     drops = [float(_max_drop(w, geometry.ball_diameter)) for w in widths]
     reach = np.minimum(np.asarray(drops), bounds.depth[1])
     depths = np.sqrt(bounds.depth[0] * np.maximum(reach, bounds.depth[0]))
     pairs = zip(widths, depths, strict=True)
     return np.stack([unconstrained(w, d, bounds, rpm) for w, d in pairs])
+
+
+def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (the path's start appended) across the widths of a spall and the loss at each
+    (`options.width_grid`, a `WidthGrid`; none where it is None, with one start, or where the
+    box stops below `SCAN_MIN_WIDTH`): a coarse grid `step` apart in log width from
+    `SCAN_MIN_WIDTH` to the box's widest start, then around each of the coarse grid's `minima`
+    lowest local minima the interval scan's steps (`_scan_step`, at most `GRID_FINE_MOST`)
+    across `span` coarse steps either side, at the interval scan's depths (`_scan_rows`).
+
+    Unlike the interval scan it needs no peak of the entry-exit autocorrelation: in a
+    recording whose events ring at the structure's low modes (the ball profile's gradual entry,
+    sensor noise above them), the whitened autocorrelation has none near a spall's width
+    (docs/identification.md)."""
+    q, grid = evaluator.problem, options.width_grid
+    bounds, rpm = q.bounds, float(q.rpm)
+    top = bounds.width[1] * START_LIMITS[1]
+    if grid is None or options.n_starts < 2 or top <= SCAN_MIN_WIDTH:
+        return np.zeros((0, bounds.n_params + evaluator.path_u0.size)), np.zeros(0)
+    widths = np.exp(np.arange(math.log(SCAN_MIN_WIDTH), math.log(top), grid.step))
+    coarse = evaluator.with_path(_scan_rows(widths, q.geometry, bounds, rpm))
+    coarse_losses = _start_losses(evaluator, coarse)
+    padded = np.concatenate([[np.inf], coarse_losses, [np.inf]])
+    local = (padded[1:-1] <= padded[:-2]) & (padded[1:-1] <= padded[2:])
+    local &= np.isfinite(coarse_losses)
+    lowest = np.flatnonzero(local)[np.argsort(coarse_losses[local], kind="stable")]
+    step = _scan_step(q.geometry, rpm, float(q.fs))
+    fine = []
+    for i in lowest[: grid.minima]:
+        lo = max(widths[i] * math.exp(-grid.span * grid.step), bounds.width[0])
+        hi = min(widths[i] * math.exp(grid.span * grid.step), top)
+        n = int(np.clip(np.ceil((hi - lo) / step) + 1, 2, GRID_FINE_MOST))
+        fine.extend(np.linspace(lo, hi, n))
+    if not fine:
+        return coarse, coarse_losses
+    rows = evaluator.with_path(_scan_rows(np.asarray(fine), q.geometry, bounds, rpm))
+    losses = _start_losses(evaluator, rows)
+    return np.concatenate([coarse, rows]), np.concatenate([coarse_losses, losses])

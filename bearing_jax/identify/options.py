@@ -34,6 +34,29 @@ FIT_STEP_DEG = 0.08
 FIT_STEP_S = 7e-6
 
 
+class WidthGrid(eqx.Module):
+    """The loss read across a grid of spall widths, for the further starts of a fit that ends
+    above the misfit level (`fit.width_grid`, `fit.with_width_grid`).
+
+    Where the search box reaches past the widest width the spread of starts is meant for
+    (`fit.SCAN_MIN_WIDTH`), the loss is read at widths `step` apart in log width from there
+    to the box's widest start, then around each of its `minima` lowest local minima at the
+    interval scan's finer steps, `span` coarse steps either side. The grid's rows and the
+    recording's own starts take turns as the further starts (`fit.refine`).
+
+    Attributes:
+        step: the coarse grid's spacing in log width (0.025: 2.5 %; a spall's valley in width
+            spans 3-20 % where noise or the band the features read is narrow, measured in
+            docs/identification.md).
+        minima: the coarse grid's lowest local minima scanned finely.
+        span: the fine scan's half-range, in coarse steps.
+    """
+
+    step: float = eqx.field(static=True, default=0.025)
+    minima: int = eqx.field(static=True, default=3)
+    span: float = eqx.field(static=True, default=2.0)
+
+
 class IdentifyOptions(eqx.Module):
     """Settings of `identify` (all static).
 
@@ -73,6 +96,10 @@ class IdentifyOptions(eqx.Module):
         interval_scan: the most extra starts scanned across the widths around each of the
             highest peaks of a long defect's entry-exit autocorrelation (see `fit`); 0: none
             (nor with `n_starts` 1).
+        width_grid: the loss read across a grid of spall widths (`WidthGrid`) for the
+            further starts, where the box reaches millimetres and the fit from the best
+            start ends above the misfit level (nor with `n_starts` 1 or `refine_starts` 0);
+            None: none.
         refine_starts: the most further starts fitted where the fit from the best-ranked start
             ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone
             also above `result.SET_OUTLIER_RATIO` times the median of the set's): the
@@ -106,6 +133,7 @@ class IdentifyOptions(eqx.Module):
     coherent_raw_lines: bool = True
     interval_prior: bool = False
     interval_scan: int = 32
+    width_grid: WidthGrid | None = WidthGrid()
     refine_starts: int = 2
     transfer_path: TransferPathFit | None = None
     method: AbstractFitMethod = eqx.field(default=LevenbergMarquardt(), converter=fit_method)
