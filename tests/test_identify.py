@@ -373,10 +373,10 @@ def test_a_fit_whose_best_ranked_start_is_in_another_valley_is_refined(recording
     assert fit.as_dict()["refined_starts"] == 1
 
 
-def test_refine_takes_the_recordings_starts_and_the_width_grids_in_turns(monkeypatch):
+def test_refine_fits_the_width_grids_best_besides_the_recordings_own_starts(monkeypatch):
     # Three of the recording's own starts and three of the width grid, which rank better: the
-    # first fit started from the own best (0.3 mm); the further fits take the grid's best,
-    # then the own next, then the grid's next (by rank alone: the grid's three).
+    # first fit started from the own best (0.3 mm); the further fits take refine_starts (2) of
+    # the own in rank order, then the grid's best (by rank alone: the grid's two best).
     from types import SimpleNamespace
 
     b = Bounds.for_bearing("6205", "outer")
@@ -393,13 +393,13 @@ def test_refine_takes_the_recordings_starts_and_the_width_grids_in_turns(monkeyp
 
     monkeypatch.setattr(fit_module, "_minimise", stays)
     first = stays(evaluator, rows[0], None, None)
-    options = IdentifyOptions(refine_starts=3)
-    for turns, expected in ((families, [3.0, 0.6, 5.0]), (None, [3.0, 5.0, 8.0])):
+    options = IdentifyOptions(refine_starts=2)
+    for grid, expected in ((families, [0.6, 2.0, 3.0]), (None, [3.0, 5.0])):
         fitted.clear()
         _, refined = fit_module.refine(
-            evaluator, rows, losses, first, options, families=turns, begun=0
+            evaluator, rows, losses, first, options, families=grid, begun=0
         )
-        assert refined == 3 and fitted == expected
+        assert refined == len(expected) and fitted == expected
 
 
 def test_only_a_fit_far_above_the_misfit_level_and_its_sets_median_is_refined():

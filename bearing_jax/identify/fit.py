@@ -28,10 +28,11 @@ start ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fi
 far above the median of the set's, `result.SET_OUTLIER_RATIO`), further fits follow: in
 `identify` first from the best start behind the transfer path's other start, where the
 recording's spectrum read two (`other_path_start`), then from the next-best ranked starts
-whose widths lie outside the finished fits' neighbourhoods, in turns with a grid of widths
+whose widths lie outside the finished fits' neighbourhoods, at most
+`IdentifyOptions.refine_starts` of them, and besides them from the best of a grid of widths
 across the box scanned finely around its lowest minima (`with_width_grid`: the
-autocorrelation need not peak near a spall's width), at most
-`IdentifyOptions.refine_starts` of them, until one ends below that level, and a further fit is
+autocorrelation need not peak near a spall's width), until one ends below that level, and a
+further fit is
 kept where its loss is lower by more than the kept fit's 2-std rise (`refine`); a fit that ends
 below the level runs from its best start alone.
 
@@ -328,10 +329,13 @@ def refine(
     it ends below `needs_refining`'s level (`median` as there); else fits from the next-best
     ranked starts follow, at most `options.refine_starts`, until one ends below that level,
     and a further fit replaces the one kept only where its loss is lower by more than the kept
-    fit's 2-std rise (`_significant_drop`). With `families` (`with_width_grid`'s) the
-    recording's own starts and the width grid's take turns, the grid's first: the grid holds
-    a hundred starts in many valleys, which by rank alone would take every further fit, and
-    its best is the start a spall's fit needs where the others missed it. A start is skipped
+    fit's 2-std rise (`_significant_drop`). With `families` (`with_width_grid`'s: 0 the
+    recording's own starts, 1 the width grid's) the grid's `WidthGrid.fits` best-ranked starts
+    follow `refine_starts` of the own, besides them: by rank alone the grid's hundred starts
+    in many valleys would take every further fit, and a fit kept first stays unless a later
+    one ends significantly lower (CWRU 108, nominal 0.178 mm: its third-ranked own start ends
+    at 0.24 mm and loss 2350, the grid's best at 2.10 mm and 2533, the drop between them
+    within the 2-std rise: the grid's first, the 2.10 mm fit is kept). A start is skipped
     where its width lies within a finished fit's neighbourhood (from that fit's start to its
     end, widened by `REFINE_APART` in log width: it would end in the same valley), or its
     loss is not finite.
@@ -346,37 +350,26 @@ def refine(
     order = np.argsort(losses, kind="stable")
     if begun is not None:
         order = np.concatenate([[begun], order[order != begun]])
-    if families is not None:
-        order = _in_turns(order, np.asarray(families))
-    best, refined = fit, 0
+    family = np.zeros(len(losses), dtype=int) if families is None else np.asarray(families)
+    own, grid = (order[1:][family[order[1:]] == f] for f in (0, 1))
+    grid_fits = 0 if options.width_grid is None else options.width_grid.fits
+    budget, done = [options.refine_starts, min(grid_fits, len(grid))], [0, 0]
+    best = fit
     spans = [_neighbourhood(evaluator, starts[order[0]], fit[0])]
-    for i in order[1:]:
-        if refined >= options.refine_starts or not needs_refining(best[2][-1], median):
+    for i in np.concatenate([own, grid]):
+        if done == budget or not needs_refining(best[2][-1], median):
             break
+        if done[family[i]] >= budget[family[i]] or not np.isfinite(losses[i]):
+            continue
         width = _width(evaluator, starts[i])
-        if not np.isfinite(losses[i]) or any(lo <= width <= hi for lo, hi in spans):
+        if any(lo <= width <= hi for lo, hi in spans):
             continue
         other = _minimise(evaluator, starts[i], options, progress)
-        refined += 1
+        done[family[i]] += 1
         spans.append(_neighbourhood(evaluator, starts[i], other[0]))
         if _replaces(other, best):
             best = other
-    return best, refined
-
-
-def _in_turns(order: np.ndarray, families: np.ndarray) -> np.ndarray:
-    """`order` (row indices, best first) with its first row first, then the families in
-    turns, from the one after the first row's, each its rows in `order`'s order."""
-    kinds = sorted(set(families[order].tolist()))
-    first = int(families[order[0]])
-    queues = {f: [int(i) for i in order[1:] if families[i] == f] for f in kinds}
-    turn = kinds[kinds.index(first) + 1 :] + kinds[: kinds.index(first) + 1]
-    out = [int(order[0])]
-    while any(queues.values()):
-        for f in turn:
-            if queues[f]:
-                out.append(queues[f].pop(0))
-    return np.asarray(out)
+    return best, sum(done)
 
 
 def _replaces(other: tuple, kept: tuple) -> bool:

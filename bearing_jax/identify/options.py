@@ -41,8 +41,9 @@ class WidthGrid(eqx.Module):
     Where the search box reaches past the widest width the spread of starts is meant for
     (`fit.SCAN_MIN_WIDTH`), the loss is read at widths `step` apart in log width from there
     to the box's widest start, then around each of its `minima` lowest local minima at the
-    interval scan's finer steps, `span` coarse steps either side. The grid's rows and the
-    recording's own starts take turns as the further starts (`fit.refine`).
+    interval scan's finer steps, `span` coarse steps either side. The grid's `fits` best
+    starts are fitted after `IdentifyOptions.refine_starts` of the recording's own, besides
+    them (`fit.refine`).
 
     Attributes:
         step: the coarse grid's spacing in log width (0.025: 2.5 %; a spall's valley in width
@@ -50,11 +51,14 @@ class WidthGrid(eqx.Module):
             docs/identification.md).
         minima: the coarse grid's lowest local minima scanned finely.
         span: the fine scan's half-range, in coarse steps.
+        fits: the grid's best-ranked starts fitted (outside the finished fits'
+            neighbourhoods, as `refine`'s others).
     """
 
     step: float = eqx.field(static=True, default=0.025)
     minima: int = eqx.field(static=True, default=3)
     span: float = eqx.field(static=True, default=2.0)
+    fits: int = eqx.field(static=True, default=1)
 
 
 class IdentifyOptions(eqx.Module):
