@@ -376,15 +376,19 @@ def test_a_fit_whose_best_ranked_start_is_in_another_valley_is_refined(recording
 def test_refine_fits_the_width_grids_best_besides_the_recordings_own_starts(monkeypatch):
     # Three of the recording's own starts and three of the width grid, which rank better: the
     # first fit started from the own best (0.3 mm); the further fits take refine_starts (2) of
-    # the own in rank order, then the grid's best (by rank alone: the grid's two best).
+    # the own in rank order, then the grid's best; without the grid, the own alone.
     from types import SimpleNamespace
 
     b = Bounds.for_bearing("6205", "outer")
     evaluator = SimpleNamespace(problem=SimpleNamespace(bounds=b, rpm=RPM))
-    widths_mm = [0.3, 0.6, 2.0, 3.0, 5.0, 8.0]
-    rows = np.stack([fit_module.unconstrained(w * 1e-3, 3e-6, b, RPM) for w in widths_mm])
-    losses = np.array([50.0, 60.0, 70.0, 10.0, 20.0, 30.0])
-    families = np.repeat([0, 1], [3, 3])
+
+    def rows(widths_mm):
+        return np.stack([fit_module.unconstrained(w * 1e-3, 3e-6, b, RPM) for w in widths_mm])
+
+    own, own_losses = rows([0.3, 0.6, 2.0]), np.array([50.0, 60.0, 70.0])
+    grid = (rows([5.0, 3.0, 8.0]), np.array([20.0, 10.0, 30.0]))
+    read = []
+    monkeypatch.setattr(fit_module, "width_grid", lambda ev, options: read.append(1) or grid)
     fitted = []
 
     def stays(ev, u, options, progress):  # every fit ends where it starts, a misfit
@@ -392,14 +396,19 @@ def test_refine_fits_the_width_grids_best_besides_the_recordings_own_starts(monk
         return u, SimpleNamespace(residuals=np.ones(8)), [2 * MISFIT_LOSS], True
 
     monkeypatch.setattr(fit_module, "_minimise", stays)
-    first = stays(evaluator, rows[0], None, None)
-    options = IdentifyOptions(refine_starts=2)
-    for grid, expected in ((families, [0.6, 2.0, 3.0]), (None, [3.0, 5.0])):
+    first = stays(evaluator, own[0], None, None)
+    for options, expected in (
+        (IdentifyOptions(refine_starts=2), [0.6, 2.0, 3.0]),
+        (IdentifyOptions(refine_starts=2, width_grid=None), [0.6, 2.0]),
+    ):
         fitted.clear()
-        _, refined = fit_module.refine(
-            evaluator, rows, losses, first, options, families=grid, begun=0
-        )
+        _, refined = fit_module.refine(evaluator, own, own_losses, first, options)
         assert refined == len(expected) and fitted == expected
+    # A fit that ends below the misfit level reads no grid and fits no further start.
+    read.clear()
+    done = (own[0], SimpleNamespace(residuals=np.ones(8)), [0.5 * MISFIT_LOSS], True)
+    assert fit_module.refine(evaluator, own, own_losses, done, IdentifyOptions())[1] == 0
+    assert not read
 
 
 def test_only_a_fit_far_above_the_misfit_level_and_its_sets_median_is_refined():

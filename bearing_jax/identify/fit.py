@@ -30,9 +30,8 @@ far above the median of the set's, `result.SET_OUTLIER_RATIO`), further fits fol
 recording's spectrum read two (`other_path_start`), then from the next-best ranked starts
 whose widths lie outside the finished fits' neighbourhoods, at most
 `IdentifyOptions.refine_starts` of them, and besides them from the best of a grid of widths
-across the box scanned finely around its lowest minima (`with_width_grid`: the
-autocorrelation need not peak near a spall's width), until one ends below that level, and a
-further fit is
+across the box scanned finely around its lowest minima (`width_grid`: the autocorrelation
+need not peak near a spall's width), until one ends below that level, and a further fit is
 kept where its loss is lower by more than the kept fit's 2-std rise (`refine`); a fit that ends
 below the level runs from its best start alone.
 
@@ -211,10 +210,8 @@ def identify(
     evaluator, starts, losses, first, switched = other_path_start(
         evaluator, signal, starts, losses, first, options, progress
     )
-    begun = int(np.argmin(losses))
-    starts, losses, families = with_width_grid(evaluator, starts, losses, first, options)
     (u, ev, history, converged), refined = refine(
-        evaluator, starts, losses, first, options, progress, families=families, begun=begun
+        evaluator, starts, losses, first, options, progress
     )
     refined += switched
     J, r = np.asarray(ev.jacobian), np.asarray(ev.residuals)
@@ -286,32 +283,6 @@ def other_path_start(
     return (*kept, tried)
 
 
-def with_width_grid(
-    evaluator: Evaluator,
-    starts: np.ndarray,
-    losses: np.ndarray,
-    fit: tuple,
-    options: IdentifyOptions,
-    median: float | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`starts` (the default start, the spread across the box, the interval scan's) and their
-    `losses` with the width grid's rows and losses after them (`width_grid`), and which of the
-    two each row comes from (0 `starts`, 1 the grid). The grid is read only where `fit`, from
-    the best of `starts`, ends above `needs_refining`'s level (`median` as there): its starts
-    are for `refine`, never the first fit's. A grid start's loss, read at the scans' depth,
-    can rank above the start a small defect's fit needs, while the fit from it ends higher
-    (measured on
-    `identify/coverage.py`'s 48 kHz case 1, a 0.56 mm inner-race defect at 20 dB: from a grid
-    start +398 % at loss 101; from the spread -14 % at 2.4), and on a rig the model misfits
-    a spall's valley can lie lower than a small defect's by less than the misfit's 2-std rise
-    (CWRU 130: 3063 at 1.74 mm against 3100 at 0.10 mm, nominal 0.178 mm)."""
-    grid = np.zeros((0, np.shape(starts)[1])), np.zeros(0)
-    if needs_refining(fit[2][-1], median) and options.refine_starts > 0:
-        grid = width_grid(evaluator, options)
-    families = np.repeat([0, 1], [len(starts), len(grid[0])])
-    return np.concatenate([starts, grid[0]]), np.concatenate([losses, grid[1]]), families
-
-
 def refine(
     evaluator: Evaluator,
     starts: np.ndarray,
@@ -320,22 +291,27 @@ def refine(
     options: IdentifyOptions,
     progress=None,
     median: float | None = None,
-    families: np.ndarray | None = None,
-    begun: int | None = None,
 ) -> tuple[tuple, int]:
     """The fit kept from `starts` (rows, ranked by their `losses` at the start) and the
-    number of further starts fitted: `fit` (`_minimise`'s, from the best-ranked start, or
-    from row `begun` where given: the width grid's rows, `with_width_grid`, join after it) where
+    number of further starts fitted: `fit` (`_minimise`'s, from the best-ranked start) where
     it ends below `needs_refining`'s level (`median` as there); else fits from the next-best
-    ranked starts follow, at most `options.refine_starts`, until one ends below that level,
-    and a further fit replaces the one kept only where its loss is lower by more than the kept
-    fit's 2-std rise (`_significant_drop`). With `families` (`with_width_grid`'s: 0 the
-    recording's own starts, 1 the width grid's) the grid's `WidthGrid.fits` best-ranked starts
-    follow `refine_starts` of the own, besides them: by rank alone the grid's hundred starts
-    in many valleys would take every further fit, and a fit kept first stays unless a later
-    one ends significantly lower (CWRU 108, nominal 0.178 mm: its third-ranked own start ends
-    at 0.24 mm and loss 2350, the grid's best at 2.10 mm and 2533, the drop between them
-    within the 2-std rise: the grid's first, the 2.10 mm fit is kept). A start is skipped
+    ranked starts follow, at most `options.refine_starts`, and then, besides them, from the
+    `WidthGrid.fits` best of the width grid (`width_grid`, read only here), until one ends
+    below that level; a further fit replaces the one kept only where its loss is lower by
+    more than the kept fit's 2-std rise (`_significant_drop`). The grid's starts are for
+    refining only, and come last:
+    - A grid start's loss, read at the scans' depth, can rank above the start a small
+      defect's fit needs while the fit from it ends higher (`identify/coverage.py`'s 48 kHz
+      case 1, a 0.56 mm inner-race defect at 20 dB: from a grid start +398 % at loss 101,
+      from the spread -14 % at 2.4), and on a rig the model misfits a spall's valley can lie
+      lower than a small defect's by less than the misfit's 2-std rise (CWRU 130: 3063 at
+      1.74 mm against 3100 at 0.10 mm, nominal 0.178 mm).
+    - By rank alone its hundred starts in many valleys would take every further fit; and a
+      fit kept first stays unless a later one ends significantly lower, so fitted first it
+      would keep CWRU 108 (nominal 0.178 mm) at 2.10 mm and loss 2533, where the third-ranked
+      of its own starts ends at 0.24 mm and 2350.
+
+    A start is skipped
     where its width lies within a finished fit's neighbourhood (from that fit's start to its
     end, widened by `REFINE_APART` in log width: it would end in the same valley), or its
     loss is not finite.
@@ -348,25 +324,25 @@ def refine(
     if options.refine_starts < 1 or not needs_refining(fit[2][-1], median):
         return fit, 0
     order = np.argsort(losses, kind="stable")
-    if begun is not None:
-        order = np.concatenate([[begun], order[order != begun]])
-    family = np.zeros(len(losses), dtype=int) if families is None else np.asarray(families)
-    own, grid = (order[1:][family[order[1:]] == f] for f in (0, 1))
+    grid, grid_losses = width_grid(evaluator, options)
     grid_fits = 0 if options.width_grid is None else options.width_grid.fits
+    # (row, its loss, 0 for the recording's own starts or 1 for the grid's), in fitting order.
+    candidates = [(starts[i], losses[i], 0) for i in order[1:]]
+    candidates += [(grid[i], grid_losses[i], 1) for i in np.argsort(grid_losses, kind="stable")]
     budget, done = [options.refine_starts, min(grid_fits, len(grid))], [0, 0]
     best = fit
     spans = [_neighbourhood(evaluator, starts[order[0]], fit[0])]
-    for i in np.concatenate([own, grid]):
+    for row, loss, kind in candidates:
         if done == budget or not needs_refining(best[2][-1], median):
             break
-        if done[family[i]] >= budget[family[i]] or not np.isfinite(losses[i]):
+        if done[kind] >= budget[kind] or not np.isfinite(loss):
             continue
-        width = _width(evaluator, starts[i])
+        width = _width(evaluator, row)
         if any(lo <= width <= hi for lo, hi in spans):
             continue
-        other = _minimise(evaluator, starts[i], options, progress)
-        done[family[i]] += 1
-        spans.append(_neighbourhood(evaluator, starts[i], other[0]))
+        other = _minimise(evaluator, row, options, progress)
+        done[kind] += 1
+        spans.append(_neighbourhood(evaluator, row, other[0]))
         if _replaces(other, best):
             best = other
     return best, sum(done)

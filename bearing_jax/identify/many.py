@@ -66,7 +66,6 @@ from .fit import (
     profile_losses,
     refine,
     result,
-    with_width_grid,
 )
 from .fit_model import FitModel
 from .loss import LossWeights
@@ -376,14 +375,9 @@ def identify_many(
     if alone_fits:
         median = _finite_median([one[3][2][-1] for one in alone_fits])
         for k, rows, losses, one in alone_fits:
-            begun = int(np.argmin(losses))
-            rows, losses, families = with_width_grid(
-                evaluators[k], rows, losses, one, options, median
-            )
             one, refined[k] = refine(
-                evaluators[k], rows, losses, one, options, _for(progress, k), median,
-                families, begun,
-            )  # fmt: skip
+                evaluators[k], rows, losses, one, options, _for(progress, k), median
+            )
             firsts.append(np.asarray(one[0][:n_defect]))
             paths.append(np.asarray(one[0][n_defect:]))
     t_joint = time.perf_counter()

@@ -36,7 +36,7 @@ FIT_STEP_S = 7e-6
 
 class WidthGrid(eqx.Module):
     """The loss read across a grid of spall widths, for the further starts of a fit that ends
-    above the misfit level (`fit.width_grid`, `fit.with_width_grid`).
+    above the misfit level (`fit.width_grid`, `fit.refine`).
 
     Where the search box reaches past the widest width the spread of starts is meant for
     (`fit.SCAN_MIN_WIDTH`), the loss is read at widths `step` apart in log width from there
