@@ -13,6 +13,10 @@ Two parts, both in one run:
   holds them), warm (in-process, after a first call) and cold (a fresh process with no
   compilation cache), at the fit's default step and at 0.01 deg as the peer, interleaved.
   `--quick` times the first and a warm call only (no fresh process).
+- `std` (not part of `both`): the cost of each std method (`IdentifyOptions.std`) on the
+  synthetic recording, warm, interleaved, at the fit's default step: the Laplace std alone,
+  the parametric bootstrap, the loss profile with d_r held along the width, and the profile
+  (d_r profiled), each with the width std it reports.
 - `compiles` (not part of `both`): the programs one cold `identify` of the synthetic recording
   compiles, in a fresh process with no compilation cache: for each, its trace, lowering and
   XLA seconds (JAX's '/jax/core/compile/...' duration events), and the fit's wall time.
@@ -21,6 +25,7 @@ Two parts, both in one run:
     python benchmarks/fit_speed.py --quick --json /tmp/fit_speed.json   # smoke test
     python benchmarks/fit_speed.py --part accuracy
     python benchmarks/fit_speed.py --part compiles
+    python benchmarks/fit_speed.py --part std
 """
 
 from __future__ import annotations
@@ -44,6 +49,7 @@ from bearing_jax.identify.loss import MODEL_TOLERANCE, LossWeights
 from bearing_jax.identify.options import FIT_STEP_DEG
 from bearing_jax.identify.parameters import Bounds, to_unconstrained
 from bearing_jax.identify.problem import Evaluator
+from bearing_jax.identify.uncertainty import BootstrapStd, LaplaceStd, ProfileStd
 from bearing_jax.simulate import solver_step
 
 REFERENCE_STEP_DEG = 0.01  # the paper's step, the reference of the accuracy part
@@ -302,6 +308,52 @@ def timing(quick: bool, repeats: int, cwru: bool = True, cold_runs: bool = True)
     return results
 
 
+# The std methods the `std` part times: name -> IdentifyOptions.std.
+STD_METHODS = {
+    "laplace": LaplaceStd(),
+    "bootstrap": BootstrapStd(),
+    "profile, d_r held": ProfileStd(depths=0),
+    "profile": ProfileStd(),
+}
+
+
+def std_cost(quick: bool, repeats: int) -> dict:
+    """Warm `identify` times of the synthetic recording with each of `STD_METHODS` (after a
+    first call of each), interleaved; medians, the first call, and the std reported."""
+    duration = QUICK_DURATION_S if quick else TIMING_DURATION_S
+    x, fs, rpm = canonical_recording(duration)
+    settings = {"n_starts": 1, "max_iterations": 2} if quick else {}
+
+    def fit(method):
+        options = IdentifyOptions(std=method, **settings)
+        t = time.perf_counter()
+        r = identify(x, fs, rpm, fault="outer", options=options)
+        return time.perf_counter() - t, r
+
+    first = {name: fit(method)[0] for name, method in STD_METHODS.items()}
+    runs = {name: [] for name in STD_METHODS}
+    for _ in range(repeats):
+        for name, method in STD_METHODS.items():
+            runs[name].append(fit(method))
+    out = {}
+    for name, done in runs.items():
+        r = done[-1][1]
+        out[name] = {
+            "first_call_s": first[name],
+            "warm_s": statistics.median(seconds for seconds, _ in done),
+            "width_mm": r.width * 1e3,
+            "width_std_mm": r.width_std * 1e3,
+            "depth_std_um": r.depth_std * 1e6,
+        }
+        print(
+            f"  {name}: first call {first[name]:.2f} s, warm {out[name]['warm_s']:.2f} s,"
+            f" width {r.width * 1e3:.4f} +- {r.width_std * 1e3:.4f} mm,"
+            f" d_r std {r.depth_std * 1e6:.3g} um",
+            flush=True,
+        )
+    return {"recording": f"synthetic outer {duration:g} s 12 kHz 20 dB", "methods": out}
+
+
 def compile_table(duration: float) -> dict:
     """In this (fresh) process: one `identify` of the synthetic recording, and what each
     program it compiled cost (trace, lowering, XLA seconds, by JAX's duration events)."""
@@ -364,7 +416,8 @@ def print_compiles(result: dict) -> None:
 
 def main() -> None:
     p = _common.parser(__doc__.split("\n\n")[0])
-    p.add_argument("--part", choices=("accuracy", "timing", "both", "compiles"), default="both")
+    parts = ("accuracy", "timing", "both", "compiles", "std")
+    p.add_argument("--part", choices=parts, default="both")
     p.add_argument("--no-cwru", action="store_true", help="time the synthetic recording only")
     p.add_argument("--no-cold", action="store_true", help="time in-process calls only")
     p.add_argument("--cold", default=None, help=argparse_hidden())
@@ -392,6 +445,10 @@ def main() -> None:
         results["timing"] = timing(
             args.quick, repeats, cwru=not args.no_cwru, cold_runs=not args.no_cold
         )
+    if args.part == "std":
+        repeats = args.repeats or (1 if args.quick else 3)
+        print(f"fit time by std method, medians of {repeats} interleaved warm repeats:")
+        results["std"] = std_cost(args.quick, repeats)
     if args.part == "compiles":
         duration = QUICK_DURATION_S if args.quick else TIMING_DURATION_S
         print(f"programs compiled by one cold identify ({duration:g} s synthetic recording):")

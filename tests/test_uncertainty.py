@@ -78,19 +78,21 @@ def test_bootstrap_std_keeps_an_undetermined_parameter_infinite():
 
 
 class _ToyEvaluator:
-    """A loss `loss(ln d_r)` plus a steep parabola in ln(width / 0.3 mm), behind the interface
-    `profile_losses` reads."""
+    """A loss `loss(ln d_r)` plus a steep parabola in ln(width / 0.3 mm) - `ridge` (ln d_r -
+    ln `d0`), behind the interface `profile_losses` reads (a flat-profile problem, so d_r's
+    reach is the box's)."""
 
-    def __init__(self, loss):
-        self.loss = loss
-        self.problem = type("Problem", (), {"bounds": BOUNDS})()
+    def __init__(self, loss, ridge=0.0, d0=1e-6):
+        self.loss, self.ridge, self.d0 = loss, ridge, d0
+        self.problem = type("Problem", (), {"bounds": BOUNDS, "profile": "flat"})()
         self.recorded = None
 
     def _row(self, u):
         (w_lo, w_hi), (lo, hi) = BOUNDS.width, BOUNDS.depth
         ell_w = math.log(w_lo) + math.log(w_hi / w_lo) / (1.0 + np.exp(-u[0]))
         ell = math.log(lo) + math.log(hi / lo) / (1.0 + np.exp(-u[1]))
-        return self.loss(ell) + 1e4 * (ell_w - math.log(0.3e-3)) ** 2
+        x = ell_w - math.log(0.3e-3) - self.ridge * (ell - math.log(self.d0))
+        return self.loss(ell) + 1e4 * x**2
 
     def start_losses(self, rows):
         return np.asarray([self._row(u) for u in rows])
@@ -99,10 +101,28 @@ class _ToyEvaluator:
         return None, None, self._row(u)
 
 
-def _profile(loss, depth, laplace, threshold, n_starts=5):
+def _profile(loss, depth, laplace, threshold, n_starts=5, ridge=0.0, depths=16):
     u = np.asarray(to_unconstrained(0.3e-3, depth, BOUNDS))
-    options = IdentifyOptions(n_starts=n_starts, std=ProfileStd())
-    return profile_losses(_ToyEvaluator(loss), u, laplace, threshold, options)
+    options = IdentifyOptions(n_starts=n_starts, std=ProfileStd(depths=depths))
+    return profile_losses(_ToyEvaluator(loss, ridge, depth), u, laplace, threshold, options)
+
+
+def test_profile_std_of_the_width_is_the_losss_profile_over_d_r():
+    # A ridge: the width the loss prefers moves with d_r, L = A (x - c y)^2 + B y^2 in
+    # x = ln(width / w0), y = ln(d_r / d0). Held at y = 0 the loss crosses a rise of 1 at
+    # x = 1 / sqrt(A); with y at its best for each x it rises by x^2 A B / (B + A c^2).
+    d0, big_a, c, big_b = 3e-6, 1e4, 0.01, 1.0
+    loss = lambda ell: big_b * (ell - math.log(d0)) ** 2  # noqa: E731
+    laplace = (1e-7, 1e-7)
+    held, _ = _profile(loss, d0, laplace, 1.0, ridge=c, depths=0)
+    assert held == pytest.approx(0.3e-3 * math.expm1(1.0 / math.sqrt(big_a)) / 2.0, rel=1e-3)
+    width_std, _ = _profile(loss, d0, laplace, 1.0, ridge=c)
+    reach = math.sqrt((big_b + big_a * c**2) / (big_a * big_b))
+    assert width_std == pytest.approx(0.3e-3 * math.expm1(reach) / PROFILE_SIGMAS, rel=1e-3)
+    # Without a ridge the profile over d_r is the held one.
+    assert _profile(loss, d0, laplace, 1.0)[0] == pytest.approx(
+        _profile(loss, d0, laplace, 1.0, depths=0)[0], rel=1e-9
+    )
 
 
 def test_profile_std_is_inf_where_the_loss_stays_within_its_noise_up_to_the_box_edge():

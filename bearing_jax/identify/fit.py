@@ -81,6 +81,8 @@ from .uncertainty import (
     largest,
     model_recording,
     noise_draws,
+    parabola_vertices,
+    profile_depth_rows,
     profile_offsets,
     profile_reach,
     profile_std,
@@ -555,22 +557,29 @@ def bootstrap_landings(evaluators, us, lengths, options: IdentifyOptions, assemb
 
 
 def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) -> tuple:
-    """The (width, depth) std (m) from the loss along each of them at u, the rest held
-    (`ProfileStd`): the farther end of the interval where the loss stays within `threshold`
-    of its value at u, as `uncertainty.profile_std`; inf where it reaches the box's edge.
+    """The (width, depth) std (m) from the loss along each of them at u (`ProfileStd`): the
+    farther end of the interval where the loss stays within `threshold` of its value at u,
+    as `uncertainty.profile_std`; inf where it reaches the box's edge. Along the width each
+    point's loss is the lowest over d_r (`ProfileStd.depths`, `_lowest_over_depth`), along
+    d_r the width is held; the other parameters are held.
 
     The losses are forward runs with the errors at the recorded values, in vmapped batches
     of the fit's `n_starts` rows (`_batch_losses`; one by one through the compiled evaluation
-    where the fit had one start)."""
+    where the fit had one start and d_r is held)."""
     u = np.asarray(u, dtype=float)
     bounds = evaluator.problem.bounds
-    pieces = [profile_offsets(u, i, laplace[i], bounds, options.std.points) for i in range(2)]
+    method = options.std
+    pieces = [profile_offsets(u, i, laplace[i], bounds, method.points) for i in range(2)]
     rows = np.concatenate([u[None, :]] + [rows for _, rows in pieces])
-    if options.n_starts > 1:
+    if options.n_starts > 1 or method.depths:
         losses = _batch_losses(evaluator, rows, options)
     else:
         losses = np.asarray([evaluator.evaluate(row, evaluator.recorded)[2] for row in rows])
     rises = losses[1:] - losses[0]
+    width_points = pieces[0][0].size
+    if method.depths and width_points:
+        lowest = _lowest_over_depth(evaluator, pieces[0][1], method.depths, options)
+        rises[:width_points] = np.fmin(rises[:width_points], lowest - losses[0])
     p0 = dphysical_du(u, bounds)[:, 0]
     out, at = [], 0
     for i, (offsets, _) in enumerate(pieces):
@@ -580,6 +589,29 @@ def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) 
         reach = [profile_reach(offsets[side], mine[side], threshold) for side in (below, above)]
         out.append(profile_std(float(p0[i]), *reach))
     return out[0], out[1]
+
+
+def _lowest_over_depth(evaluator: Evaluator, rows: np.ndarray, depths: int, options):
+    """The lowest loss over d_r at each of `rows` (the width moved): `depths` values across
+    the box (`uncertainty.profile_depth_rows`; with the ball profile up to twice the depth a
+    ball reaches at the row's width), then the parabola's vertex through the lowest three
+    (`uncertainty.parabola_vertices`), in the fit's batches (`_batch_losses`)."""
+    q = evaluator.problem
+    widths = [float(dphysical_du(row, q.bounds)[0, 0]) for row in rows]
+    reaches = None
+    if q.profile == "ball":
+        reaches = np.asarray([float(_max_drop(w, q.geometry.ball_diameter)) for w in widths])
+    fractions, grid = profile_depth_rows(rows, q.bounds, depths, reaches)
+    losses = _batch_losses(evaluator, grid.reshape(-1, grid.shape[-1]), options)
+    losses = losses.reshape(fractions.shape)
+    lowest = np.min(np.where(np.isfinite(losses), losses, np.inf), axis=1)
+    vertices = parabola_vertices(fractions, losses)
+    curved = np.flatnonzero(np.isfinite(vertices))
+    if curved.size:
+        at_vertex = np.asarray(rows, dtype=float)[curved].copy()
+        at_vertex[:, 1] = np.log(vertices[curved] / (1.0 - vertices[curved]))
+        lowest[curved] = np.fmin(lowest[curved], _batch_losses(evaluator, at_vertex, options))
+    return lowest
 
 
 def _starts(options: IdentifyOptions, bounds: Bounds, rpm: float) -> np.ndarray:

@@ -14,8 +14,11 @@ Two estimates of the std, chosen by an object on `IdentifyOptions.std`:
   carries the features' noise bias and the scatter the noise causes at that noise level; the
   reported std is the larger of it and the Laplace one (which carries the misfit), and inf
   where the Laplace one is.
-- `ProfileStd`: the loss read along each of width and d_r (the other parameters held at the
-  estimate) from the estimate out to the search box's edges. The 2-std interval is where the
+- `ProfileStd`: the loss read along each of width and d_r from the estimate out to the search
+  box's edges: along the width at each point the lowest loss over d_r (a profile of the loss:
+  d_r trades against the width, and held at the estimate it narrows the width's interval),
+  along d_r the width held (the loss determines it sharply; a coarse grid of widths adds
+  nothing); the other parameters held at the estimate. The 2-std interval is where the
   loss stays within 4 s^2 of its value at the estimate (s^2 the Laplace one, so a misfit widens
   it); half the farthest reach of that interval from the estimate is the std, never below the
   Laplace one (nor the bootstrap's, with `bootstrap`). Where the loss stays within the interval
@@ -48,6 +51,10 @@ PROFILE_SIGMAS = 2.0
 # Its outermost points sit this fraction of the box's log range inside each edge (the
 # sigmoid parameterisation reaches the edge only at infinity).
 PROFILE_EDGE = 0.002
+# With the ball profile, the width's profile reads d_r up to this multiple of the depth a ball
+# reaches at each width (`defects.max_drop`): deeper, d_r changes nothing but the contact's
+# softplus smoothing.
+PROFILE_DEPTH_REACH = 2.0
 
 
 def laplace_std(J: np.ndarray, r: np.ndarray, u: np.ndarray, bounds: Bounds) -> tuple[float, float]:
@@ -184,11 +191,17 @@ class ProfileStd(eqx.Module):
         points: loss evaluations on each side of the estimate per parameter (width and d_r),
             log-spaced from 2 Laplace std out to the box's edge (forward runs, no Jacobian,
             evaluated in the fit's vmapped batches of starts).
+        depths: d_r values at each of the width's points, log-spaced across the box (with
+            the ball profile up to `PROFILE_DEPTH_REACH` times the depth a ball reaches at
+            that width), then one at the vertex of a parabola through the lowest three: the
+            width's profile takes the lowest loss of them and d_r at the estimate
+            (`profile_depth_rows`, `parabola_vertices`); 0 holds d_r at the estimate.
         bootstrap: also the parametric bootstrap (`BootstrapStd`), the std the larger of the
             three; None: Laplace and profile only.
     """
 
     points: int = eqx.field(static=True, default=5)
+    depths: int = eqx.field(static=True, default=16)
     bootstrap: BootstrapStd | None = None
     name = "profile"
 
@@ -279,6 +292,44 @@ def profile_offsets(u: np.ndarray, i: int, laplace: float, bounds: Bounds, point
     rows = np.repeat(np.asarray(u, dtype=float)[None, :], offsets.size, axis=0)
     rows[:, i] = np.log(s / (1.0 - s))
     return offsets, rows
+
+
+def profile_depth_rows(
+    rows: np.ndarray, bounds: Bounds, depths: int, reaches: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The width's profile rows over d_r: for each of `rows` (unconstrained, the width moved),
+    `depths` copies with d_r at box fractions (log d_r) evenly from `PROFILE_EDGE` to the
+    fraction of `PROFILE_DEPTH_REACH` times its `reaches` entry (the depth a ball reaches
+    at its width; None: the box's top, `PROFILE_EDGE` inside it). Returns the fractions
+    (rows x depths) and the rows (rows x depths, parameters)."""
+    lo, hi = bounds.depth
+    span = math.log(hi / lo)
+    top = np.full(len(rows), 1.0 - PROFILE_EDGE)
+    if reaches is not None:
+        reach = np.log(np.maximum(PROFILE_DEPTH_REACH * np.asarray(reaches), lo) / lo) / span
+        top = np.clip(reach, 2.0 * PROFILE_EDGE, top)
+    fractions = PROFILE_EDGE + (top - PROFILE_EDGE)[:, None] * np.linspace(0.0, 1.0, depths)
+    out = np.repeat(np.asarray(rows, dtype=float)[:, None, :], depths, axis=1)
+    out[:, :, 1] = np.log(fractions / (1.0 - fractions))
+    return fractions, out
+
+
+def parabola_vertices(fractions: np.ndarray, losses: np.ndarray) -> np.ndarray:
+    """Per row of evenly spaced `fractions` and their `losses`: the vertex of the parabola
+    through the lowest loss and its two neighbours, within them; nan where the lowest is at
+    either end or the three do not curve upwards."""
+    out = np.full(len(fractions), np.nan)
+    for j, (f, loss) in enumerate(zip(fractions, losses, strict=True)):
+        k = int(np.argmin(np.where(np.isfinite(loss), loss, np.inf)))
+        if not 0 < k < len(f) - 1:
+            continue
+        left, mid, right = loss[k - 1 : k + 2]
+        curve = left - 2.0 * mid + right
+        if not (np.isfinite(curve) and curve > 0):
+            continue
+        step = f[k + 1] - f[k]
+        out[j] = np.clip(f[k] + 0.5 * step * (left - right) / curve, f[k - 1], f[k + 1])
+    return out
 
 
 def profile_reach(offsets: np.ndarray, rises: np.ndarray, threshold: float) -> float:
