@@ -21,7 +21,8 @@ from bearing_jax.identify import (
     identify_many,
 )
 from bearing_jax.identify import many as many_module
-from bearing_jax.identify.many import joint_evaluators, recording_weights
+from bearing_jax.identify.fit import needs_refining
+from bearing_jax.identify.many import joint_evaluators, others_medians, recording_weights
 from bearing_jax.identify.parameters import to_unconstrained
 from bearing_jax.identify.transfer_path import TransferPath, apply_path
 
@@ -85,9 +86,9 @@ def test_one_path_shared_and_a_recording_of_another_rig_stands_out(joint):
     # and its warnings say so.
     assert other > max(same)
     assert any("does not reproduce" in w for w in joint.results[2].warnings())
-    # ... and that it stands out of the set: far above the median of the set's losses.
+    # ... and that it stands out of the set: far above the median of the others' losses.
     median = joint.results[2].set_median_loss
-    assert median == pytest.approx(np.median([r.loss for r in joint.results]), rel=1e-9)
+    assert median == pytest.approx(np.median([r.loss for r in joint.results[:2]]), rel=1e-9)
     outliers = [any("than the median" in w for w in r.warnings()) for r in joint.results]
     assert outliers == [False, False, True]
     assert joint.loss == pytest.approx(sum(r.loss for r in joint.results), rel=1e-6)
@@ -169,11 +170,29 @@ def test_cli_same_rig_fits_files_together(tmp_path, capsys, rig_recordings):
 
 
 def test_recording_weights_keep_a_misfit_recording_from_outweighing_the_rest():
-    # Fitted as well as the median or better: 1; worse: the median over its loss.
+    # Fitted as well as the others' median or better: 1; worse: that median over its loss.
     weights = recording_weights([2.0, 3.0, 3.0, 400.0, np.inf])
     np.testing.assert_allclose(weights, [1.0, 1.0, 1.0, 3.0 / 400.0, 1.0])
-    # The weighted misfit of the odd one is the median loss (3), not a hundred times it.
+    # The weighted misfit of the odd one is the others' median loss (3), not a hundred times it.
     assert weights[3] * 400.0 == pytest.approx(3.0)
+    # In a set of two, the odd one is weighed against the other alone (the median of both,
+    # their mean, would leave it half its weight); nothing to compare with keeps weight 1.
+    np.testing.assert_allclose(recording_weights([3.0, 400.0]), [1.0, 3.0 / 400.0])
+    np.testing.assert_allclose(recording_weights([400.0, np.inf]), [1.0, 1.0])
+
+
+def test_a_recording_in_another_valley_stands_out_of_a_set_of_two():
+    # With its own loss in the median, one recording of two never exceeds the median by the
+    # outlier ratio (the median of two is their mean); against the others' median it does.
+    for losses in ([40.0, 400.0], [40.0, 45.0, 400.0]):
+        medians = others_medians(losses)
+        flagged = [needs_refining(loss, m) for loss, m in zip(losses, medians, strict=True)]
+        assert flagged == [False] * (len(losses) - 1) + [True]
+    assert not needs_refining(400.0, float(np.median([40.0, 400.0])))  # the whole set's
+    # A set fitted to a common misfit refines none.
+    common = [40.0, 60.0]
+    assert not any(map(needs_refining, common, others_medians(common)))
+    assert others_medians([5.0]) == [None] and others_medians([5.0, np.nan]) == [None, 5.0]
 
 
 # Two inner-race recordings of one rig whose own windows differ: the whole shaft turns closest

@@ -25,7 +25,7 @@ entry and exit events' spectra beat at 1 / interval, so a few per cent off the w
 lines' pattern is another one), which a spread across the box does not find. The loss at a start
 far from the optimum does not order the valleys by their minima, so where the fit from the best
 start ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone, also
-far above the median of the set's, `result.SET_OUTLIER_RATIO`), further fits follow: in
+far above the median of the set's others, `result.SET_OUTLIER_RATIO`), further fits follow: in
 `identify` first from the best start behind the transfer path's other start, where the
 recording's spectrum read two (`other_path_start`), then from the next-best ranked starts
 whose widths lie outside the finished fits' neighbourhoods, at most
@@ -118,7 +118,7 @@ SCAN_STEPS_PER_PERIOD = 3.0
 # The width grid's fine scan (`width_grid`): at most this many widths around each minimum.
 GRID_FINE_MOST = 32
 # Refining (`refine`): in `identify_many`, a recording's fit alone counts as out of its valley
-# only above `result.SET_OUTLIER_RATIO` times the median of the set's fits alone. A further
+# only above `result.SET_OUTLIER_RATIO` times the median of the set's other fits alone. A further
 # start is fitted only where its width lies outside every finished fit's neighbourhood: the
 # widths from the fit's start to its end, widened by REFINE_APART in log width (measured on
 # `identify/same_rig.py --part scale`: starts at 1.30, 1.31, 1.39 and 1.49 mm all end at
@@ -237,10 +237,10 @@ def identify(
 def needs_refining(loss: float, median: float | None = None) -> bool:
     """Whether a fit that ended at `loss` may have missed its recording's valley: above the
     misfit level (`result.MISFIT_LOSS`; a fit within the noise of the model's own recording
-    ends near 1) and, where `median` is given (the median final loss of a set's fits alone,
-    `identify_many`), above `result.SET_OUTLIER_RATIO` times it: on a rig the model reproduces
-    only to a common misfit, every fit ends above the misfit level, and only the recordings
-    far above the rest sit in another valley."""
+    ends near 1) and, where `median` is given (the median final loss of the set's other fits
+    alone, `identify_many`), above `result.SET_OUTLIER_RATIO` times it: on a rig the model
+    reproduces only to a common misfit, every fit ends above the misfit level, and only the
+    recordings far above the rest sit in another valley."""
     if not loss > MISFIT_LOSS:
         return False
     return median is None or not math.isfinite(median) or loss > SET_OUTLIER_RATIO * median

@@ -13,13 +13,14 @@ solver is never differentiated with respect to more than one recording's 2-3 par
 many recordings and modes there are: forward mode stays the cheaper mode at any size of the joint
 vector. The same Levenberg-Marquardt loop as `identify` runs on it (`fit._minimise`), started
 from each recording's fit alone (its own copy of the path free) and the median of their paths.
-A fit alone that ends above the misfit level and far above the median of the set's fits alone
-(`fit.needs_refining`) is first refined from its next-best ranked starts in other valleys
-(`fit.refine`, up to `IdentifyOptions.refine_starts`); a set the model reproduces to a common
-misfit refines none, and a recording of another rig, refined or not, keeps its own loss.
+A fit alone that ends above the misfit level and far above the median of the set's other fits
+alone (`fit.needs_refining`, `others_medians`) is first refined from its next-best ranked starts
+in other valleys (`fit.refine`, up to `IdentifyOptions.refine_starts`); a set the model
+reproduces to a common misfit refines none, and a recording of another rig, refined or not,
+keeps its own loss.
 The joint loss weights each recording's loss by `recording_weights` (renewed after each
-accepted step), so a recording fitted much worse than the median one, such as one of another
-rig, does not bend the path the others share. Every recording is read through one window and
+accepted step), so a recording fitted much worse than the median of the others, such as one of
+another rig, does not bend the path the others share. Every recording is read through one window and
 one feature spec (`joint_evaluators`: `IdentifyOptions.shared_window_samples`, `shared_spec`),
 so all their fits run the same compiled programs whatever their speeds. The recordings' solver
 runs of one evaluation are dispatched together, recording i on device i modulo the device
@@ -28,10 +29,10 @@ programs of the devices other than the default compile while the recordings are 
 (`_JointEvaluator.warm_other_devices`).
 
 Each recording's result carries its own loss (its residuals' sum of squares, unweighted) and
-the median of the set's (`set_median_loss`), so a recording of another rig, which the shared
-path cannot follow, shows up with a warning of its own where its loss is far above the rest's
-(`result.SET_OUTLIER_RATIO`): on a real rig every fit may end above the misfit level. Its
-Laplace std is the joint fit's marginal (`uncertainty.joint_laplace_std`: the shared path's and
+the median of the other recordings' (`set_median_loss`), so a recording of another rig, which
+the shared path cannot follow, shows up with a warning of its own where its loss is far above
+the rest's (`result.SET_OUTLIER_RATIO`): on a real rig every fit may end above the misfit level.
+Its Laplace std is the joint fit's marginal (`uncertainty.joint_laplace_std`: the shared path's and
 the other defects' uncertainty included, its rows weighted by its own misfit, so the misfit
 widens its own std and no other's); with `BootstrapStd` every recording gets its noise draws at
 once and each draw is read by one joint Gauss-Newton step, so the shared path's scatter enters
@@ -42,6 +43,7 @@ d_r, the path held at the joint estimate, within its own misfit's 2-std rise.
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from concurrent.futures import Future
@@ -120,22 +122,29 @@ class _JointEvaluation(eqx.Module):
 
 def recording_weights(losses) -> np.ndarray:
     """Each recording's weight in the joint loss, from its own loss at the prediction: 1 for
-    a recording fitted as well as the median one or better, median / loss for one fitted worse
-    (the misfit variance's reciprocal relative to the median's: a recording of another rig,
-    which the shared path cannot follow, then pulls on the path no harder than a typical
-    recording, instead of by its misfit squared). A loss that is not finite keeps weight 1."""
+    a recording fitted as well as the median of the others or better, that median / its loss
+    for one fitted worse (the misfit variance's reciprocal relative to the others': a
+    recording of another rig, which the shared path cannot follow, then pulls on the path no
+    harder than a typical recording, instead of by its misfit squared). A loss that is not
+    finite, or with no other finite loss to compare, keeps weight 1."""
     losses = np.asarray(losses, dtype=float)
-    finite = np.isfinite(losses) & (losses > 0)
-    if not np.any(finite):
-        return np.ones(losses.size)
-    median = float(np.median(losses[finite]))
-    return np.where(finite, np.minimum(1.0, median / np.where(finite, losses, 1.0)), 1.0)
+    others = np.asarray([np.nan if m is None else m for m in others_medians(losses)])
+    compared = np.isfinite(losses) & (losses > 0) & np.isfinite(others)
+    ratio = others / np.where(compared, losses, 1.0)
+    return np.where(compared, np.minimum(1.0, ratio), 1.0)
 
 
-def _finite_median(losses) -> float | None:
-    """The median of the finite `losses`, None where there is none."""
-    finite = [float(v) for v in losses if np.isfinite(v)]
-    return float(np.median(finite)) if finite else None
+def others_medians(losses) -> list[float | None]:
+    """For each of `losses`, the median of the other finite ones (None where there is none):
+    the level a recording of the set is compared with. Its own loss left out, one recording in
+    another valley stands out of a set of two as of twelve (with it in, the median of two is
+    their mean, which neither loss exceeds by twice)."""
+    losses = [float(v) for v in losses]
+    out = []
+    for i in range(len(losses)):
+        rest = [v for j, v in enumerate(losses) if j != i and math.isfinite(v)]
+        out.append(float(np.median(rest)) if rest else None)
+    return out
 
 
 class _JointReference(eqx.Module):
@@ -351,7 +360,7 @@ def identify_many(
     # and from the median of their paths. Started from the starts' grid instead, one joint
     # step that most recordings need is refused whenever it raises another's loss, and the
     # widths of a dozen recordings stay near their starts (identify/same_rig.py). A fit alone
-    # that ends far above the median of the set's is refined from further starts (`refine`).
+    # that ends far above the median of the set's others is refined from further starts (`refine`).
     firsts, paths, alone_fits = [], [], []
     refined = [0] * len(xs)
     warmed = None
@@ -373,8 +382,8 @@ def identify_many(
             continue
         alone_fits.append((k, rows, losses, _minimise(ev, alone, options, _for(progress, k))))
     if alone_fits:
-        median = _finite_median([one[3][2][-1] for one in alone_fits])
-        for k, rows, losses, one in alone_fits:
+        medians = others_medians([one[3][2][-1] for one in alone_fits])
+        for (k, rows, losses, one), median in zip(alone_fits, medians, strict=True):
             one, refined[k] = refine(
                 evaluators[k], rows, losses, one, options, _for(progress, k), median
             )
@@ -407,10 +416,11 @@ def identify_many(
 
         lengths = [x.size for x in xs]
         landings = bootstrap_landings(evaluators, joint.split(u), lengths, options, assemble)
-    # Each recording's own loss (its residuals' sum of squares, unweighted) and their median,
-    # against which a recording of another rig stands out (`Identification.warnings`).
+    # Each recording's own loss (its residuals' sum of squares, unweighted) and the median of
+    # the others', against which a recording of another rig stands out
+    # (`Identification.warnings`).
     own_losses = [float(np.sum(np.asarray(part.residuals) ** 2)) for part in ev.parts]
-    median = _finite_median(own_losses) if len(xs) > 1 else None
+    medians = others_medians(own_losses)
     results = []
     for i, (e, part, rpm) in enumerate(zip(evaluators, ev.parts, rpms, strict=True)):
         mine = groups[i][1]
@@ -428,7 +438,7 @@ def identify_many(
         own = u[i * d : (i + 1) * d]
         fit_args = (e, part, own, std, bounds, float(rpm), history, converged, t_start)
         method = dict(laplace=laplace, std_method=options.std.name, std_parts=parts)
-        method |= dict(refined_starts=refined[i], set_median_loss=median)
+        method |= dict(refined_starts=refined[i], set_median_loss=medians[i])
         results.append(result(*fit_args, loss=own_losses[i], path=path, **method))
     return JointIdentification(
         results=results,

@@ -16,10 +16,11 @@ LOOSE_DEPTH = 0.2
 # contributes about 1 when the model reproduces a recording to its errors.
 MISFIT_LOSS = 10.0
 # In a set of recordings fitted together (`identify_many`), a recording whose loss exceeds this
-# many times the set's median is far from the rest: another rig, or a fit in another valley of
-# the loss (measured on the 12 recordings of `identify/same_rig.py --part scale`: fits alone
-# that found their valley end at 0.5-1.2 times the median, 40; three in other valleys at
-# 6.9-11 times it). It triggers both a further start (`fit.needs_refining`) and a warning.
+# many times the median of the others' (`many.others_medians`) is far from the rest: another
+# rig, or a fit in another valley of the loss (measured on the 12 recordings of
+# `identify/same_rig.py --part scale`: fits alone that found their valley end at 0.5-1.2 times
+# the median, 40; three in other valleys at 6.9-11 times it). It triggers both a further
+# start (`fit.needs_refining`) and a warning.
 SET_OUTLIER_RATIO = 3.0
 
 
@@ -48,9 +49,9 @@ class Identification(eqx.Module):
         jitter: the impacts' rms timing jitter (s) where it is fitted (`Bounds.jitter`), else 0.
         refined_starts: the starts fitted beyond the best-ranked one because its fit ended
             above the misfit level (in `identify_many`'s fits alone, also far above the median
-            of the set's; `IdentifyOptions.refine_starts`); 0 for a fit that ended below it.
-        set_median_loss: in `identify_many`'s results, the median of the losses of the
-            recordings fitted together (None for a fit of one recording).
+            of the set's others; `IdentifyOptions.refine_starts`); 0 for a fit that ended below it.
+        set_median_loss: in `identify_many`'s results, the median of the losses of the other
+            recordings fitted with it (None for a fit of one recording).
     """
 
     width: float
@@ -109,8 +110,8 @@ class Identification(eqx.Module):
         if outlier and self.loss > MISFIT_LOSS:
             out.append(
                 f"this recording fits {self.loss / median:.3g} times worse than the median of"
-                " the recordings fitted with it: it may come from another rig, or its fit sit in"
-                " another valley of the loss (fit it alone, or the set without it)"
+                " the other recordings fitted with it: it may come from another rig, or its fit"
+                " sit in another valley of the loss (fit it alone, or the set without it)"
             )
         if self.loss > MISFIT_LOSS:
             out.append(
