@@ -69,7 +69,7 @@ from .loss import LossWeights
 from .options import IdentifyOptions
 from .parameters import Bounds, DefectEstimate, to_physical, to_unconstrained
 from .problem import Evaluator, _recording_features
-from .result import MISFIT_LOSS, SET_OUTLIER_RATIO, Identification
+from .result import MISFIT_LOSS, Identification, set_outlier
 from .uncertainty import (
     PROFILE_SIGMAS,
     ProfileStd,
@@ -241,9 +241,9 @@ def needs_refining(loss: float, median: float | None = None) -> bool:
     alone, `identify_many`), above `result.SET_OUTLIER_RATIO` times it: on a rig the model
     reproduces only to a common misfit, every fit ends above the misfit level, and only the
     recordings far above the rest sit in another valley."""
-    if not loss > MISFIT_LOSS:
-        return False
-    return median is None or not math.isfinite(median) or loss > SET_OUTLIER_RATIO * median
+    if median is None or not math.isfinite(median):
+        return loss > MISFIT_LOSS
+    return set_outlier(loss, median)
 
 
 def other_path_start(

@@ -24,6 +24,15 @@ MISFIT_LOSS = 10.0
 SET_OUTLIER_RATIO = 3.0
 
 
+def set_outlier(loss: float, median: float | None) -> bool:
+    """Whether a fit of a set that ended at `loss` lies far from the rest: above the misfit
+    level and `SET_OUTLIER_RATIO` times `median`, the others' median loss (False without
+    one: a fit of one recording, or a set whose other losses are not finite)."""
+    if median is None or not math.isfinite(median):
+        return False
+    return loss > MISFIT_LOSS and loss > SET_OUTLIER_RATIO * median
+
+
 class Identification(eqx.Module):
     """Result of `identify`, SI units (m, m, rpm).
 
@@ -106,8 +115,7 @@ class Identification(eqx.Module):
                     " above its noise along it, up to the search box's edge: infinite std)"
                 )
         median = self.set_median_loss
-        outlier = median is not None and self.loss > SET_OUTLIER_RATIO * median
-        if outlier and self.loss > MISFIT_LOSS:
+        if set_outlier(self.loss, median):
             out.append(
                 f"this recording fits {self.loss / median:.3g} times worse than the median of"
                 " the other recordings fitted with it: it may come from another rig, or its fit"
