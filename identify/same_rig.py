@@ -261,7 +261,7 @@ def markdown(payload: dict) -> str:
             f"{j['resonator_hz'] / 1e3:g} kHz housing resonator inside the ODE that the fit is "
             "not told), fitted together with the rig model; `refined`: the further starts of a "
             "recording's fit alone (`IdentifyOptions.refine_starts`, where it ended far above "
-            "the set's median).",
+            "the median of the set's others).",
             "",
             *_rows_table(scale["rows"]),
             "",

@@ -92,7 +92,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="error bars: the Laplace std from the fit's curvature (default), a parametric "
         "bootstrap over noise redraws of the fitted model, never below it (about 10 %% more "
         "time on a cold fit), or the loss profile along width and d_r out to the search box's "
-        "edges, inf where the recording does not determine a parameter (about 1.5x a warm fit)",
+        "edges, inf where the recording does not determine a parameter (about 3.4x a warm fit)",
     )
     p.add_argument(
         "--force",
