@@ -68,6 +68,23 @@ def finite_or_none(obj):
     return obj
 
 
+def fit_row(fit, nominal: float) -> dict:
+    """A fit's numbers as the studies' JSON rows hold them (mm, um, %), against the true
+    width `nominal` (m)."""
+    return {
+        "nominal_mm": nominal * 1e3,
+        "width_mm": fit.width * 1e3,
+        "width_std_mm": fit.width_std * 1e3,
+        "depth_um": fit.depth * 1e6,
+        "width_err_pct": 100.0 * (fit.width / nominal - 1.0),
+        "loss": fit.loss,
+        "converged": fit.converged,
+        "refined_starts": fit.refined_starts,
+        "seconds": fit.seconds,
+        "warnings": list(fit.warnings()),
+    }
+
+
 def table(columns: list[str], rows: list[list[str]]) -> list[str]:
     """A markdown table's lines: the header of `columns`, the rule, then a line per row of cells
     (a short row, a failed case's, is padded with empty cells)."""

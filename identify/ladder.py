@@ -29,7 +29,7 @@ import math
 import statistics
 
 import numpy as np
-from _study import log, machine, machine_line, parser, table, write  # sibling module
+from _study import fit_row, log, machine, machine_line, parser, table, write  # sibling module
 
 import bearing_jax as bj
 from bearing_jax.defects import defect_type
@@ -83,24 +83,8 @@ def run(races, rpms, degrees, duration: float, n_starts: int, max_iterations: in
                 log(f"{race} race, {rpm:g} rpm, {deg:g} deg ({truth * 1e3:.2f} mm): fitting ...")
                 settings = dict(bearing=BEARING, model=model, options=options)
                 fit = identify(x, FS, rpm, fault=race, **settings)
-                rows.append(
-                    {
-                        "race": race,
-                        "rpm": rpm,
-                        "degrees": deg,
-                        "width_mm": truth * 1e3,
-                        "fit_mm": fit.width * 1e3,
-                        "fit_std_mm": fit.width_std * 1e3,
-                        "err_pct": 100.0 * (fit.width / truth - 1.0),
-                        "depth_um": fit.depth * 1e6,
-                        "loss": fit.loss,
-                        "converged": fit.converged,
-                        "refined_starts": fit.refined_starts,
-                        "seconds": fit.seconds,
-                        "warnings": list(fit.warnings()),
-                    }
-                )
-                err = rows[-1]["err_pct"]
+                rows.append({"race": race, "rpm": rpm, "degrees": deg, **fit_row(fit, truth)})
+                err = rows[-1]["width_err_pct"]
                 log(f"  -> {fit.width * 1e3:.3f} mm ({err:+.1f} %), loss {fit.loss:.3g}")
     return rows
 
@@ -112,7 +96,7 @@ def ladders(rows: list[dict]) -> list[dict]:
         for rpm in dict.fromkeys(r["rpm"] for r in rows if r["race"] == race):
             mine = sorted((r for r in rows if (r["race"], r["rpm"]) == (race, rpm)),
                           key=lambda r: r["degrees"])  # fmt: skip
-            widths = [r["fit_mm"] for r in mine]
+            widths = [r["width_mm"] for r in mine]
             ordered = all(b > a * (1.0 + ORDER_MARGIN) for a, b in itertools.pairwise(widths))
             spread = widths[-1] / widths[0]
             out.append(
@@ -148,9 +132,9 @@ def markdown(rows: list[dict], summary: list[dict], settings: dict, info: dict) 
             r["race"],
             f"{r['rpm']:g}",
             f"{r['degrees']:g}",
-            f"{r['width_mm']:.3f}",
-            f"{r['fit_mm']:.3f} +- {r['fit_std_mm']:.3f}",
-            f"{r['err_pct']:+.1f}",
+            f"{r['nominal_mm']:.3f}",
+            f"{r['width_mm']:.3f} +- {r['width_std_mm']:.3f}",
+            f"{r['width_err_pct']:+.1f}",
             f"{r['depth_um']:.1f}",
             f"{r['loss']:.3g}",
             "yes" if r["converged"] else "NO",
@@ -174,7 +158,7 @@ def markdown(rows: list[dict], summary: list[dict], settings: dict, info: dict) 
     ]
     columns = ["race", "rpm", "widths mm (small to large)", "in order", "spread", "spread 2-8"]
     lines += table(columns, cells)
-    errors = [abs(r["err_pct"]) for r in rows]
+    errors = [abs(r["width_err_pct"]) for r in rows]
     in_order = sum(s["in_order"] for s in summary)
     spread_ok = sum(s["in_order"] and s["spread_ok"] for s in summary)
     lines += [

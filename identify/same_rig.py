@@ -35,7 +35,7 @@ from pathlib import Path
 
 import jax
 import numpy as np
-from _study import log, machine, machine_line, parser, table, write  # sibling module
+from _study import fit_row, log, machine, machine_line, parser, table, write  # sibling module
 
 import bearing_jax as bj
 from bearing_jax.data import CWRU_CATALOG, load_recording
@@ -74,20 +74,7 @@ def _progress(recording: int | None, iteration: int, loss: float) -> None:
 
 
 def _row(name: str, fault: str, nominal: float, mode: str, fit) -> dict:
-    return {
-        "recording": name,
-        "fault": fault,
-        "mode": mode,
-        "nominal_mm": nominal * 1e3,
-        "width_mm": fit.width * 1e3,
-        "width_std_mm": fit.width_std * 1e3,
-        "depth_um": fit.depth * 1e6,
-        "width_err_pct": 100.0 * (fit.width / nominal - 1.0),
-        "loss": fit.loss,
-        "converged": fit.converged,
-        "refined_starts": fit.refined_starts,
-        "warnings": list(fit.warnings()),
-    }
+    return {"recording": name, "fault": fault, "mode": mode, **fit_row(fit, nominal)}
 
 
 def cwru_part(sets: dict, n_starts: int, max_iterations: int) -> dict:

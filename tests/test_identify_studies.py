@@ -125,13 +125,13 @@ def test_ladder_quick(tmp_path):
     rows = data["rows"]
     assert [r["degrees"] for r in rows] == [2.0, 8.0]
     # 2 and 8 degrees of the 6205's outer race (contact radius (D + d) / 2 = 23.49 mm).
-    assert [r["width_mm"] for r in rows] == pytest.approx([0.8199, 3.2797], rel=1e-3)
+    assert [r["nominal_mm"] for r in rows] == pytest.approx([0.8199, 3.2797], rel=1e-3)
     for r in rows:
-        assert r["fit_mm"] > 0 and r["err_pct"] == pytest.approx(
-            100 * (r["fit_mm"] / r["width_mm"] - 1)
+        assert r["width_mm"] > 0 and r["width_err_pct"] == pytest.approx(
+            100 * (r["width_mm"] / r["nominal_mm"] - 1)
         )
     (ladder,) = data["ladders"]
-    fits = [r["fit_mm"] for r in rows]
+    fits = [r["width_mm"] for r in rows]
     assert ladder["widths_mm"] == fits and ladder["spread"] == pytest.approx(fits[1] / fits[0])
     assert ladder["in_order"] == (fits[1] > 1.02 * fits[0])
     assert "| race | rpm | deg |" in (tmp_path / "ladder.md").read_text()
