@@ -2,6 +2,7 @@
 where the Laplace std under-covers."""
 
 import math
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -14,6 +15,7 @@ from bearing_jax.identify.features import band_powers
 from bearing_jax.identify.fit import profile_losses
 from bearing_jax.identify.parameters import to_unconstrained
 from bearing_jax.identify.uncertainty import (
+    PROFILE_EDGE,
     PROFILE_SIGMAS,
     ProfileStd,
     bootstrap_std,
@@ -21,6 +23,7 @@ from bearing_jax.identify.uncertainty import (
     joint_laplace_std,
     largest,
     noise_draws,
+    profile_depth_rows,
     profile_reach,
     profile_std,
 )
@@ -79,12 +82,13 @@ def test_bootstrap_std_keeps_an_undetermined_parameter_infinite():
 
 class _ToyEvaluator:
     """A loss `loss(ln d_r)` plus a steep parabola in ln(width / 0.3 mm) - `ridge` (ln d_r -
-    ln `d0`), behind the interface `profile_losses` reads (a flat-profile problem, so d_r's
-    reach is the box's)."""
+    ln `d0`), behind the interface `profile_losses` reads (a 1 mm ball, which reaches 23 um
+    into a 0.3 mm pit: the profile's d_r reaches the box's top)."""
 
     def __init__(self, loss, ridge=0.0, d0=1e-6):
         self.loss, self.ridge, self.d0 = loss, ridge, d0
-        self.problem = type("Problem", (), {"bounds": BOUNDS, "profile": "flat"})()
+        geometry = SimpleNamespace(ball_diameter=1e-3)
+        self.problem = SimpleNamespace(bounds=BOUNDS, profile="flat", geometry=geometry)
         self.recorded = None
 
     def _row(self, u):
@@ -123,6 +127,21 @@ def test_profile_std_of_the_width_is_the_losss_profile_over_d_r():
     assert _profile(loss, d0, laplace, 1.0)[0] == pytest.approx(
         _profile(loss, d0, laplace, 1.0, depths=0)[0], rel=1e-9
     )
+
+
+def test_the_widths_profile_reads_d_r_up_to_twice_a_balls_reach_or_the_estimates_d_r():
+    # Deeper than a ball reaches into the pit, d_r changes nothing (ball profile) or lifts the
+    # ball off the race across the pit (flat): the profile's d_r stops at twice the reach,
+    # unless the estimate itself lies deeper.
+    rows = np.zeros((3, 2))
+    reaches = np.array([0.5e-6, 2e-6, 1.0])  # the last: deeper than the box
+    fractions, grid = profile_depth_rows(rows, BOUNDS, 9, reaches, 3e-6)
+    lo, hi = BOUNDS.depth
+    deepest = lo * (hi / lo) ** fractions[:, -1]
+    np.testing.assert_allclose(deepest[:2], [3e-6, 4e-6], rtol=1e-9)
+    assert deepest[2] == pytest.approx(lo * (hi / lo) ** (1.0 - PROFILE_EDGE))
+    assert np.allclose(fractions[:, 0], PROFILE_EDGE) and grid.shape == (3, 9, 2)
+    np.testing.assert_allclose(1.0 / (1.0 + np.exp(-grid[:, :, 1])), fractions, rtol=1e-12)
 
 
 def test_profile_std_is_inf_where_the_loss_stays_within_its_noise_up_to_the_box_edge():

@@ -578,7 +578,8 @@ def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) 
     rises = losses[1:] - losses[0]
     width_points = pieces[0][0].size
     if method.depths and width_points:
-        lowest = _lowest_over_depth(evaluator, pieces[0][1], method.depths, options)
+        depth = float(dphysical_du(u, bounds)[1, 0])
+        lowest = _lowest_over_depth(evaluator, pieces[0][1], depth, method.depths, options)
         rises[:width_points] = np.fmin(rises[:width_points], lowest - losses[0])
     p0 = dphysical_du(u, bounds)[:, 0]
     out, at = [], 0
@@ -591,17 +592,16 @@ def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) 
     return out[0], out[1]
 
 
-def _lowest_over_depth(evaluator: Evaluator, rows: np.ndarray, depths: int, options):
-    """The lowest loss over d_r at each of `rows` (the width moved): `depths` values across
-    the box (`uncertainty.profile_depth_rows`; with the ball profile up to twice the depth a
-    ball reaches at the row's width), then the parabola's vertex through the lowest three
-    (`uncertainty.parabola_vertices`), in the fit's batches (`_batch_losses`)."""
+def _lowest_over_depth(evaluator: Evaluator, rows: np.ndarray, depth: float, depths: int, options):
+    """The lowest loss over d_r at each of `rows` (the width moved): `depths` values from the
+    box's bottom to twice the depth a ball reaches at the row's width or to the estimate's
+    `depth` (m), the deeper (`uncertainty.profile_depth_rows`), then the parabola's vertex
+    through the lowest three (`uncertainty.parabola_vertices`), in the fit's batches
+    (`_batch_losses`)."""
     q = evaluator.problem
     widths = [float(dphysical_du(row, q.bounds)[0, 0]) for row in rows]
-    reaches = None
-    if q.profile == "ball":
-        reaches = np.asarray([float(_max_drop(w, q.geometry.ball_diameter)) for w in widths])
-    fractions, grid = profile_depth_rows(rows, q.bounds, depths, reaches)
+    reaches = np.asarray([float(_max_drop(w, q.geometry.ball_diameter)) for w in widths])
+    fractions, grid = profile_depth_rows(rows, q.bounds, depths, reaches, depth)
     losses = _batch_losses(evaluator, grid.reshape(-1, grid.shape[-1]), options)
     losses = losses.reshape(fractions.shape)
     lowest = np.min(np.where(np.isfinite(losses), losses, np.inf), axis=1)

@@ -51,9 +51,13 @@ PROFILE_SIGMAS = 2.0
 # Its outermost points sit this fraction of the box's log range inside each edge (the
 # sigmoid parameterisation reaches the edge only at infinity).
 PROFILE_EDGE = 0.002
-# With the ball profile, the width's profile reads d_r up to this multiple of the depth a ball
-# reaches at each width (`defects.max_drop`): deeper, d_r changes nothing but the contact's
-# softplus smoothing.
+# The width's profile reads d_r up to this multiple of the depth a ball reaches at each width
+# (`defects.max_drop`), or to the estimate's d_r where that is deeper. Deeper, the ball profile
+# changes nothing but the contact's softplus smoothing, and the flat one lifts the ball off the
+# race across the whole pit: a state no pit that narrow allows, which the loss can still find
+# within its noise (measured: `identify/coverage.py` 12 kHz case 32, a 0.22 mm flat defect at
+# 20 dB, whose loss at 0.18 mm and d_r 146 um lies 0.001 above the estimate's, against a 2-std
+# rise of 0.057).
 PROFILE_DEPTH_REACH = 2.0
 
 
@@ -191,11 +195,11 @@ class ProfileStd(eqx.Module):
         points: loss evaluations on each side of the estimate per parameter (width and d_r),
             log-spaced from 2 Laplace std out to the box's edge (forward runs, no Jacobian,
             evaluated in the fit's vmapped batches of starts).
-        depths: d_r values at each of the width's points, log-spaced across the box (with
-            the ball profile up to `PROFILE_DEPTH_REACH` times the depth a ball reaches at
-            that width), then one at the vertex of a parabola through the lowest three: the
-            width's profile takes the lowest loss of them and d_r at the estimate
-            (`profile_depth_rows`, `parabola_vertices`); 0 holds d_r at the estimate.
+        depths: d_r values at each of the width's points, log-spaced from the box's bottom
+            to `PROFILE_DEPTH_REACH` times the depth a ball reaches at that width (or the
+            estimate's d_r, where deeper), then one at the vertex of a parabola through the
+            lowest three: the width's profile takes the lowest loss of them and d_r at the
+            estimate (`profile_depth_rows`, `parabola_vertices`); 0 holds d_r at the estimate.
         bootstrap: also the parametric bootstrap (`BootstrapStd`), the std the larger of the
             three; None: Laplace and profile only.
     """
@@ -295,19 +299,19 @@ def profile_offsets(u: np.ndarray, i: int, laplace: float, bounds: Bounds, point
 
 
 def profile_depth_rows(
-    rows: np.ndarray, bounds: Bounds, depths: int, reaches: np.ndarray | None
+    rows: np.ndarray, bounds: Bounds, depths: int, reaches: np.ndarray, depth: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The width's profile rows over d_r: for each of `rows` (unconstrained, the width moved),
     `depths` copies with d_r at box fractions (log d_r) evenly from `PROFILE_EDGE` to the
-    fraction of `PROFILE_DEPTH_REACH` times its `reaches` entry (the depth a ball reaches
-    at its width; None: the box's top, `PROFILE_EDGE` inside it). Returns the fractions
-    (rows x depths) and the rows (rows x depths, parameters)."""
+    fraction of `PROFILE_DEPTH_REACH` times its `reaches` entry (the depth a ball reaches at
+    its width) or of `depth` (the estimate's d_r, m), the deeper, at most `PROFILE_EDGE`
+    inside the box's top. Returns the fractions (rows x depths) and the rows (rows x depths,
+    parameters)."""
     lo, hi = bounds.depth
     span = math.log(hi / lo)
-    top = np.full(len(rows), 1.0 - PROFILE_EDGE)
-    if reaches is not None:
-        reach = np.log(np.maximum(PROFILE_DEPTH_REACH * np.asarray(reaches), lo) / lo) / span
-        top = np.clip(reach, 2.0 * PROFILE_EDGE, top)
+    deepest = np.maximum(PROFILE_DEPTH_REACH * np.asarray(reaches, dtype=float), depth)
+    reach = np.log(np.maximum(deepest, lo) / lo) / span
+    top = np.clip(reach, 2.0 * PROFILE_EDGE, 1.0 - PROFILE_EDGE)
     fractions = PROFILE_EDGE + (top - PROFILE_EDGE)[:, None] * np.linspace(0.0, 1.0, depths)
     out = np.repeat(np.asarray(rows, dtype=float)[:, None, :], depths, axis=1)
     out[:, :, 1] = np.log(fractions / (1.0 - fractions))
