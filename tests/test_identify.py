@@ -854,6 +854,39 @@ def test_starts_scan_widths_around_a_spalls_entry_exit_interval():
         assert len(_interval_scan(np.asarray(spall.signal), FS, RPM, G, b, none)) == 0
 
 
+def test_width_grid_reads_each_width_partly_into_the_pit_and_at_the_balls_full_drop():
+    # A stand-in loss whose valley (1.5 mm) shows only where the ball drops fully into the
+    # pit (a spall deeper than the ball reaches); partly in, the loss is lowest far off (4 mm).
+    from types import SimpleNamespace
+
+    from bearing_jax.defects import max_drop
+    from bearing_jax.identify import fit as fit_module
+
+    b = Bounds.for_bearing("6205", "outer")
+
+    def loss(u):
+        p = to_physical(jnp.asarray(u), b, RPM)
+        w, d = float(p.width), float(p.depth)
+        if d >= 0.9 * float(max_drop(w, G.ball_diameter)):
+            return 100.0 * math.log(w / 1.5e-3) ** 2
+        return 40.0 + 10.0 * math.log(w / 4e-3) ** 2
+
+    problem = SimpleNamespace(bounds=b, rpm=RPM, geometry=G, fs=FS)
+    evaluator = SimpleNamespace(
+        problem=problem,
+        path_u0=np.zeros(0),
+        with_path=lambda rows: np.asarray(rows),
+        losses=lambda rows: np.asarray([loss(u) for u in rows]),
+    )
+    rows, losses = fit_module.width_grid(evaluator, IdentifyOptions())
+    best = to_physical(jnp.asarray(rows[np.argmin(losses)]), b, RPM)
+    assert abs(float(best.width) / 1.5e-3 - 1) < 0.01
+    assert float(best.depth) >= 0.9 * float(max_drop(best.width, G.ball_diameter))
+    # Every coarse width is read at both depths: the partial drop's rows are there too.
+    partly = [loss(u) >= 40.0 for u in rows]
+    assert 0 < sum(partly) < len(rows) and min(losses[np.asarray(partly)]) >= 40.0
+
+
 def test_width_grid_finds_a_spall_whose_autocorrelation_has_no_peak_near_its_width():
     # A 1 mm ball-profile outer-race spall at 1800 rpm: its events ring at the structure's low
     # modes, so the whitened autocorrelation peaks only far from its width (measured: 3.8-11.8

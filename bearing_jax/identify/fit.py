@@ -691,13 +691,21 @@ def _scan_step(geometry, rpm: float, fs: float) -> float:
     return rolling_speed(geometry, rpm) / (SCAN_STEPS_PER_PERIOD * BAND_HI_FRACTION * fs)
 
 
-def _scan_rows(widths: np.ndarray, geometry, bounds: Bounds, rpm: float) -> np.ndarray:
+def _scan_rows(
+    widths: np.ndarray, geometry, bounds: Bounds, rpm: float, *, full_drop: bool = False
+) -> np.ndarray:
     """Unconstrained rows at `widths` (m), each at the geometric mean of the box's lowest
     depth and the depth a ball reaches at that width (the valley shows at any depth the ball
-    is unloaded at, measured)."""
+    is unloaded at, measured) or, with `full_drop`, at that depth itself within the starts'
+    share of the box (`START_LIMITS`): a pit at least that deep, as a real spall is, unloads
+    the ball to its full drop whatever its depth beyond."""
+    lo, hi = bounds.depth
     drops = [float(_max_drop(w, geometry.ball_diameter)) for w in widths]
-    reach = np.minimum(np.asarray(drops), bounds.depth[1])
-    depths = np.sqrt(bounds.depth[0] * np.maximum(reach, bounds.depth[0]))
+    reach = np.minimum(np.asarray(drops), hi)
+    if full_drop:
+        depths = np.clip(reach, *(lo * (hi / lo) ** np.asarray(START_LIMITS)))
+    else:
+        depths = np.sqrt(lo * np.maximum(reach, lo))
     pairs = zip(widths, depths, strict=True)
     return np.stack([unconstrained(w, d, bounds, rpm) for w, d in pairs])
 
@@ -706,9 +714,12 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
     """Rows (the path's start appended) across the widths of a spall and the loss at each
     (`options.width_grid`, a `WidthGrid`; none where it is None, with one start, or where the
     box stops below `SCAN_MIN_WIDTH`): a coarse grid `step` apart in log width from
-    `SCAN_MIN_WIDTH` to the box's widest start, then around each of the coarse grid's `minima`
-    lowest local minima the interval scan's steps (`_scan_step`, at most `GRID_FINE_MOST`)
-    across `span` coarse steps either side, at the interval scan's depths (`_scan_rows`).
+    `SCAN_MIN_WIDTH` to the box's widest start, each width at two depths, the interval scan's
+    (`_scan_rows`: the ball partly into the pit) and the depth a ball reaches (its `full_drop`:
+    a pit at least that deep, as a real spall is), then around each of the coarse grid's
+    `minima` lowest local minima (each width's lower loss of the two) the interval scan's
+    steps (`_scan_step`, at most `GRID_FINE_MOST`) across `span` coarse steps either side, at
+    the depth rule that gave that minimum.
 
     Unlike the interval scan it needs no peak of the entry-exit autocorrelation: in a
     recording whose events ring at the structure's low modes (the ball profile's gradual entry,
@@ -720,21 +731,26 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
     if grid is None or options.n_starts < 2 or top <= SCAN_MIN_WIDTH:
         return np.zeros((0, bounds.n_params + evaluator.path_u0.size)), np.zeros(0)
     widths = np.exp(np.arange(math.log(SCAN_MIN_WIDTH), math.log(top), grid.step))
-    coarse = evaluator.with_path(_scan_rows(widths, q.geometry, bounds, rpm))
-    coarse_losses = _start_losses(evaluator, coarse)
-    padded = np.concatenate([[np.inf], coarse_losses, [np.inf]])
+    full_drops = (False, True)
+    coarse = [
+        evaluator.with_path(_scan_rows(widths, q.geometry, bounds, rpm, full_drop=full))
+        for full in full_drops
+    ]
+    coarse_losses = np.stack([_start_losses(evaluator, rows) for rows in coarse])
+    rule_of = np.argmin(np.where(np.isfinite(coarse_losses), coarse_losses, np.inf), axis=0)
+    lower = np.min(coarse_losses, axis=0)
+    padded = np.concatenate([[np.inf], lower, [np.inf]])
     local = (padded[1:-1] <= padded[:-2]) & (padded[1:-1] <= padded[2:])
-    local &= np.isfinite(coarse_losses)
-    lowest = np.flatnonzero(local)[np.argsort(coarse_losses[local], kind="stable")]
+    local &= np.isfinite(lower)
+    lowest = np.flatnonzero(local)[np.argsort(lower[local], kind="stable")]
     step = _scan_step(q.geometry, rpm, float(q.fs))
-    fine = []
+    rows, losses = [*coarse], [*coarse_losses]
     for i in lowest[: grid.minima]:
         lo = max(widths[i] * math.exp(-grid.span * grid.step), bounds.width[0])
         hi = min(widths[i] * math.exp(grid.span * grid.step), top)
         n = int(np.clip(np.ceil((hi - lo) / step) + 1, 2, GRID_FINE_MOST))
-        fine.extend(np.linspace(lo, hi, n))
-    if not fine:
-        return coarse, coarse_losses
-    rows = evaluator.with_path(_scan_rows(np.asarray(fine), q.geometry, bounds, rpm))
-    losses = _start_losses(evaluator, rows)
-    return np.concatenate([coarse, rows]), np.concatenate([coarse_losses, losses])
+        full = full_drops[rule_of[i]]
+        fine = _scan_rows(np.linspace(lo, hi, n), q.geometry, bounds, rpm, full_drop=full)
+        rows.append(evaluator.with_path(fine))
+        losses.append(_start_losses(evaluator, rows[-1]))
+    return np.concatenate(rows), np.concatenate(losses)

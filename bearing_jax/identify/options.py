@@ -40,8 +40,12 @@ class WidthGrid(eqx.Module):
 
     Where the search box reaches past the widest width the spread of starts is meant for
     (`fit.SCAN_MIN_WIDTH`), the loss is read at widths `step` apart in log width from there
-    to the box's widest start, then around each of its `minima` lowest local minima at the
-    interval scan's finer steps, `span` coarse steps either side. The grid's `fits` best
+    to the box's widest start, each at two depths (the ball partly into the pit, and at its
+    full drop: measured on `identify/ladder.py`'s 0.82 mm outer-race spall at 900 rpm, d_r
+    40 um against a reach of 21 um, the grid's best lies at 1.34 mm, loss 1033, at the first
+    depth and at 0.827 mm, loss 83, at the second, and the fit from it ends at 0.832 mm, loss
+    67, against 3.44 mm, loss 636), then around each of its `minima` lowest local minima at
+    the interval scan's finer steps, `span` coarse steps either side. The grid's `fits` best
     starts are fitted after `IdentifyOptions.refine_starts` of the recording's own, besides
     them (`fit.refine`).
 
