@@ -592,8 +592,8 @@ def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) 
     return out[0], out[1]
 
 
-def _lowest_over_depth(evaluator: Evaluator, rows: np.ndarray, depth: float, depths: int, options):
-    """The lowest loss over d_r at each of `rows` (the width moved): `depths` values from the
+def _lowest_over_depth(evaluator: Evaluator, rows: np.ndarray, depth: float, count: int, options):
+    """The lowest loss over d_r at each of `rows` (the width moved): `count` values from the
     box's bottom to twice the depth a ball reaches at the row's width or to the estimate's
     `depth` (m), the deeper (`uncertainty.profile_depth_rows`), then the parabola's vertex
     through the lowest three (`uncertainty.parabola_vertices`), in the fit's batches
@@ -601,7 +601,7 @@ def _lowest_over_depth(evaluator: Evaluator, rows: np.ndarray, depth: float, dep
     q = evaluator.problem
     widths = [float(dphysical_du(row, q.bounds)[0, 0]) for row in rows]
     reaches = np.asarray([float(_max_drop(w, q.geometry.ball_diameter)) for w in widths])
-    fractions, grid = profile_depth_rows(rows, q.bounds, depths, reaches, depth)
+    fractions, grid = profile_depth_rows(rows, q.bounds, count, reaches, depth)
     losses = _batch_losses(evaluator, grid.reshape(-1, grid.shape[-1]), options)
     losses = losses.reshape(fractions.shape)
     lowest = np.min(np.where(np.isfinite(losses), losses, np.inf), axis=1)

@@ -299,21 +299,21 @@ def profile_offsets(u: np.ndarray, i: int, laplace: float, bounds: Bounds, point
 
 
 def profile_depth_rows(
-    rows: np.ndarray, bounds: Bounds, depths: int, reaches: np.ndarray, depth: float
+    rows: np.ndarray, bounds: Bounds, count: int, reaches: np.ndarray, depth: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """The width's profile rows over d_r: for each of `rows` (unconstrained, the width moved),
-    `depths` copies with d_r at box fractions (log d_r) evenly from `PROFILE_EDGE` to the
+    `count` copies with d_r at box fractions (log d_r) evenly from `PROFILE_EDGE` to the
     fraction of `PROFILE_DEPTH_REACH` times its `reaches` entry (the depth a ball reaches at
     its width) or of `depth` (the estimate's d_r, m), the deeper, at most `PROFILE_EDGE`
-    inside the box's top. Returns the fractions (rows x depths) and the rows (rows x depths,
+    inside the box's top. Returns the fractions (rows x count) and the rows (rows x count,
     parameters)."""
     lo, hi = bounds.depth
     span = math.log(hi / lo)
     deepest = np.maximum(PROFILE_DEPTH_REACH * np.asarray(reaches, dtype=float), depth)
     reach = np.log(np.maximum(deepest, lo) / lo) / span
     top = np.clip(reach, 2.0 * PROFILE_EDGE, 1.0 - PROFILE_EDGE)
-    fractions = PROFILE_EDGE + (top - PROFILE_EDGE)[:, None] * np.linspace(0.0, 1.0, depths)
-    out = np.repeat(np.asarray(rows, dtype=float)[:, None, :], depths, axis=1)
+    fractions = PROFILE_EDGE + (top - PROFILE_EDGE)[:, None] * np.linspace(0.0, 1.0, count)
+    out = np.repeat(np.asarray(rows, dtype=float)[:, None, :], count, axis=1)
     out[:, :, 1] = np.log(fractions / (1.0 - fractions))
     return fractions, out
 
