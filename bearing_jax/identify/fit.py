@@ -576,12 +576,11 @@ def profile_losses(evaluator: Evaluator, u, laplace, threshold: float, options) 
     else:
         losses = np.asarray([evaluator.evaluate(row, evaluator.recorded)[2] for row in rows])
     rises = losses[1:] - losses[0]
+    p0 = dphysical_du(u, bounds)[:, 0]
     width_points = pieces[0][0].size
     if method.depths and width_points:
-        depth = float(dphysical_du(u, bounds)[1, 0])
-        lowest = _lowest_over_depth(evaluator, pieces[0][1], depth, method.depths, options)
+        lowest = _lowest_over_depth(evaluator, pieces[0][1], float(p0[1]), method.depths, options)
         rises[:width_points] = np.fmin(rises[:width_points], lowest - losses[0])
-    p0 = dphysical_du(u, bounds)[:, 0]
     out, at = [], 0
     for i, (offsets, _) in enumerate(pieces):
         mine = rises[at : at + offsets.size]
@@ -737,8 +736,8 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
         for full in full_drops
     ]
     coarse_losses = np.stack([_start_losses(evaluator, rows) for rows in coarse])
-    rule_of = np.argmin(np.where(np.isfinite(coarse_losses), coarse_losses, np.inf), axis=0)
-    lower = np.min(coarse_losses, axis=0)
+    finite = np.where(np.isfinite(coarse_losses), coarse_losses, np.inf)
+    rule_of, lower = np.argmin(finite, axis=0), np.min(finite, axis=0)
     padded = np.concatenate([[np.inf], lower, [np.inf]])
     local = (padded[1:-1] <= padded[:-2]) & (padded[1:-1] <= padded[2:])
     local &= np.isfinite(lower)
