@@ -110,7 +110,7 @@ class IdentifyOptions(eqx.Module):
             None: none.
         refine_starts: the most further starts fitted where the fit from the best-ranked start
             ends above the misfit level (`result.MISFIT_LOSS`; in `identify_many`'s fits alone
-            also above `result.SET_OUTLIER_RATIO` times the median of the set's): the
+            also above `result.SET_OUTLIER_RATIO` times the median of the set's others): the
             next-best ranked starts whose width lies outside every finished fit's neighbourhood
             (`fit.refine`), until one ends below that level; a further fit is kept where
             its loss is lower by more than the kept fit's 2-std rise (as `ProfileStd` reads
