@@ -880,7 +880,8 @@ def test_width_grid_reads_each_width_partly_into_the_pit_and_at_the_balls_full_d
     )
     rows, losses = fit_module.width_grid(evaluator, IdentifyOptions())
     best = to_physical(jnp.asarray(rows[np.argmin(losses)]), b, RPM)
-    assert abs(float(best.width) / 1.5e-3 - 1) < 0.01
+    # At 12 kHz the grid near 1.5 mm is the scan's step apart (0.11 mm): within half of it.
+    assert abs(float(best.width) - 1.5e-3) <= 0.5 * fit_module._scan_step(G, RPM, FS)
     assert float(best.depth) >= 0.9 * float(max_drop(best.width, G.ball_diameter))
     # Every coarse width is read at both depths: the partial drop's rows are there too.
     partly = [loss(u) >= 40.0 for u in rows]
@@ -922,12 +923,27 @@ def test_width_grid_finds_a_spall_whose_autocorrelation_has_no_peak_near_its_wid
         x, FS, rpm, fault="outer", options=dataclasses.replace(options, width_grid=None)
     )
     assert abs(without.width / width - 1) > 0.5
-    # None, a single start, or a box that stops below the grid's range: no grid.
+    # None or a single start: no grid. A box of small defects has one too, within the box.
     for none in (dataclasses.replace(options, width_grid=None), IdentifyOptions(n_starts=1)):
         assert len(width_grid(evaluator, none)[0]) == 0
     small = Bounds(width=(0.05e-3, SCAN_MIN_WIDTH))
     small = Evaluator.create(x, FS, rpm, "outer", "6205", None, small, LossWeights(), options, None)
-    assert len(width_grid(small, options)[0]) == 0
+    widths = [float(to_physical(jnp.asarray(u), small.problem.bounds, rpm).width)
+              for u in width_grid(small, options)[0]]  # fmt: skip
+    assert len(widths) > 0 and 0.05e-3 < min(widths) and max(widths) < SCAN_MIN_WIDTH
+
+
+def test_grid_widths_step_in_log_width_or_by_the_scan_step_whichever_is_wider():
+    from bearing_jax.identify.fit import grid_widths
+
+    log_step, scan_step = 0.025, 0.1e-3
+    widths = grid_widths(0.05e-3, 10e-3, log_step, scan_step)
+    gaps = np.diff(widths)
+    expected = np.maximum(widths[:-1] * math.expm1(log_step), scan_step)
+    np.testing.assert_allclose(gaps, expected, rtol=1e-12)
+    # Below 4 mm the scan's step rules (0.1 mm / (e^0.025 - 1) = 3.95 mm), above it the log step.
+    assert np.allclose(gaps[widths[:-1] < 3.9e-3], scan_step)
+    assert widths[0] == 0.05e-3 and widths[-1] <= 10e-3 < widths[-1] + gaps[-1] * 1.03
 
 
 @pytest.mark.slow

@@ -710,15 +710,16 @@ def _scan_rows(
 
 
 def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarray, np.ndarray]:
-    """Rows (the path's start appended) across the widths of a spall and the loss at each
-    (`options.width_grid`, a `WidthGrid`; none where it is None, with one start, or where the
-    box stops below `SCAN_MIN_WIDTH`): a coarse grid `step` apart in log width from
-    `SCAN_MIN_WIDTH` to the box's widest start, each width at two depths, the interval scan's
-    (`_scan_rows`: the ball partly into the pit) and the depth a ball reaches (its `full_drop`:
-    a pit at least that deep, as a real spall is), then around each of the coarse grid's
-    `minima` lowest local minima (each width's lower loss of the two) the interval scan's
-    steps (`_scan_step`, at most `GRID_FINE_MOST`) across `span` coarse steps either side, at
-    the depth rule that gave that minimum.
+    """Rows (the path's start appended) across the widths of the search box and the loss at
+    each (`options.width_grid`, a `WidthGrid`; none where it is None or with one start): a
+    coarse grid (`grid_widths`) from the box's narrowest start to its widest, `step` apart in
+    log width or the interval scan's step (`_scan_step`) apart where that is wider, each width
+    at two depths, the interval scan's (`_scan_rows`: the ball partly into the pit) and the
+    depth a ball reaches (its `full_drop`: a pit at least that deep, as a real spall is), then
+    around each of the coarse grid's `minima` lowest local minima (each width's lower loss of
+    the two) the interval scan's steps (at most `GRID_FINE_MOST`) across `span` coarse steps
+    either side, at the depth rule that gave that minimum; none where the coarse grid is
+    already at the scan's step there.
 
     Unlike the interval scan it needs no peak of the entry-exit autocorrelation: in a
     recording whose events ring at the structure's low modes (the ball profile's gradual entry,
@@ -726,10 +727,11 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
     (docs/identification.md)."""
     q, grid = evaluator.problem, options.width_grid
     bounds, rpm = q.bounds, float(q.rpm)
-    top = bounds.width[1] * START_LIMITS[1]
-    if grid is None or options.n_starts < 2 or top <= SCAN_MIN_WIDTH:
+    if grid is None or options.n_starts < 2:
         return np.zeros((0, bounds.n_params + evaluator.path_u0.size)), np.zeros(0)
-    widths = np.exp(np.arange(math.log(SCAN_MIN_WIDTH), math.log(top), grid.step))
+    lo, hi = bounds.width
+    step = _scan_step(q.geometry, rpm, float(q.fs))
+    widths = grid_widths(lo * (hi / lo) ** START_LIMITS[0], hi * START_LIMITS[1], grid.step, step)
     full_drops = (False, True)
     coarse = [
         evaluator.with_path(_scan_rows(widths, q.geometry, bounds, rpm, full_drop=full))
@@ -742,14 +744,27 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
     local = (padded[1:-1] <= padded[:-2]) & (padded[1:-1] <= padded[2:])
     local &= np.isfinite(lower)
     lowest = np.flatnonzero(local)[np.argsort(lower[local], kind="stable")]
-    step = _scan_step(q.geometry, rpm, float(q.fs))
     rows, losses = [*coarse], [*coarse_losses]
     for i in lowest[: grid.minima]:
-        lo = max(widths[i] * math.exp(-grid.span * grid.step), bounds.width[0])
-        hi = min(widths[i] * math.exp(grid.span * grid.step), top)
-        n = int(np.clip(np.ceil((hi - lo) / step) + 1, 2, GRID_FINE_MOST))
+        spacing = widths[i] * math.expm1(grid.step)
+        if spacing <= step:
+            continue  # the coarse grid is at the scan's step here
+        fine_lo = max(widths[i] * math.exp(-grid.span * grid.step), widths[0])
+        fine_hi = min(widths[i] * math.exp(grid.span * grid.step), widths[-1])
+        n = int(np.clip(np.ceil((fine_hi - fine_lo) / step) + 1, 2, GRID_FINE_MOST))
         full = full_drops[rule_of[i]]
-        fine = _scan_rows(np.linspace(lo, hi, n), q.geometry, bounds, rpm, full_drop=full)
-        rows.append(evaluator.with_path(fine))
+        fine = np.linspace(fine_lo, fine_hi, n)
+        rows.append(evaluator.with_path(_scan_rows(fine, q.geometry, bounds, rpm, full_drop=full)))
         losses.append(_start_losses(evaluator, rows[-1]))
     return np.concatenate(rows), np.concatenate(losses)
+
+
+def grid_widths(lo: float, hi: float, log_step: float, min_step: float) -> np.ndarray:
+    """Widths (m) from `lo` to at most `hi`, each the one before times exp(`log_step`) or
+    plus `min_step`, whichever is further: a valley of the loss in width is a few per cent
+    wide or, where the features' band resolves less, about 1.5 scan steps (`_scan_step`), so
+    a grid finer than both reads no valley more (docs/identification.md)."""
+    widths = [lo]
+    while (wider := widths[-1] + max(widths[-1] * math.expm1(log_step), min_step)) <= hi:
+        widths.append(wider)
+    return np.asarray(widths)

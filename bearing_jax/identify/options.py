@@ -38,14 +38,18 @@ class WidthGrid(eqx.Module):
     """The loss read across a grid of spall widths, for the further starts of a fit that ends
     above the misfit level (`fit.width_grid`, `fit.refine`).
 
-    Where the search box reaches past the widest width the spread of starts is meant for
-    (`fit.SCAN_MIN_WIDTH`), the loss is read at widths `step` apart in log width from there
-    to the box's widest start, each at two depths (the ball partly into the pit, and at its
-    full drop: measured on `identify/ladder.py`'s 0.82 mm outer-race spall at 900 rpm, d_r
-    40 um against a reach of 21 um, the grid's best lies at 1.34 mm, loss 1033, at the first
-    depth and at 0.827 mm, loss 83, at the second, and the fit from it ends at 0.832 mm, loss
-    67, against 3.44 mm, loss 636), then around each of its `minima` lowest local minima at
-    the interval scan's finer steps, `span` coarse steps either side. The grid's `fits` best
+    The loss is read across the whole search box, from its narrowest start to its widest, at
+    widths `step` apart in log width or the interval scan's step apart where that is wider (a
+    valley is about 1.5 of those steps wide; `fit.grid_widths`), each at two depths (the ball
+    partly into the pit, and at its full drop: measured on `identify/ladder.py`'s 0.82 mm
+    outer-race spall at 900 rpm, d_r 40 um against a reach of 21 um, the grid's best lies at
+    1.34 mm, loss 1033, at the first depth and at 0.827 mm, loss 83, at the second, and the
+    fit from it ends at 0.832 mm, loss 67, against 3.44 mm, loss 636), then around each of its
+    `minima` lowest local minima at the interval scan's finer steps, `span` coarse steps
+    either side. It reaches below the spalls too: on the same study's 0.54 mm inner-race spall
+    at 900 rpm no start of the recording's own lands in its narrow valley (loss 18 at the
+    truth); the grid read from 0.8 mm up has its best at 4.3 mm (loss 141), read across the
+    box at 0.547 mm (loss 18), and the fit from there ends at 0.548 mm. The grid's `fits` best
     starts are fitted after `IdentifyOptions.refine_starts` of the recording's own, besides
     them (`fit.refine`).
 
