@@ -35,7 +35,7 @@ FIT_STEP_S = 7e-6
 
 
 class WidthGrid(eqx.Module):
-    """The loss read across a grid of spall widths, for the further starts of a fit that ends
+    """The loss read across a grid of defect widths, for the further starts of a fit that ends
     above the misfit level (`fit.width_grid`, `fit.refine`).
 
     The loss is read across the whole search box, from its narrowest start to its widest, at
@@ -54,9 +54,9 @@ class WidthGrid(eqx.Module):
     them (`fit.refine`).
 
     Attributes:
-        step: the coarse grid's spacing in log width (0.025: 2.5 %; a spall's valley in width
-            spans 3-20 % where noise or the band the features read is narrow, measured in
-            docs/identification.md).
+        step: the coarse grid's spacing in log width where that is wider than the interval
+            scan's step (0.025: 2.5 %; a spall's valley in width spans 3-20 % where noise or
+            the band the features read is narrow, measured in docs/identification.md).
         minima: the coarse grid's lowest local minima scanned finely.
         span: the fine scan's half-range, in coarse steps.
         fits: the grid's best-ranked starts fitted (outside the finished fits'
