@@ -17,6 +17,11 @@ Two parts, both in one run:
   synthetic recording, warm, interleaved, at the fit's default step: the Laplace std alone,
   the parametric bootstrap, the loss profile with d_r held along the width, and the profile
   (d_r profiled), each with the width std it reports.
+- `grid` (not part of `both`): the width grid's coarse rows (`fit.grid_widths`, each width at
+  both depth rules) on synthetic rig recordings (the rig model's evaluator, a one-mode path)
+  at 12, 48 and 51.2 kHz, their losses read one forward run per row (`Evaluator.losses`, how
+  the starts are ranked) against vmapped batches split over the devices (`fit._grid_losses`,
+  how the grid is read), warm, interleaved, with the largest relative difference of the two.
 - `compiles` (not part of `both`): the programs one cold `identify` of the synthetic recording
   compiles, in a fresh process with no compilation cache: for each, its trace, lowering and
   XLA seconds (JAX's '/jax/core/compile/...' duration events), and the fit's wall time.
@@ -26,6 +31,7 @@ Two parts, both in one run:
     python benchmarks/fit_speed.py --part accuracy
     python benchmarks/fit_speed.py --part compiles
     python benchmarks/fit_speed.py --part std
+    python benchmarks/fit_speed.py --part grid
 """
 
 from __future__ import annotations
@@ -40,6 +46,7 @@ import time
 from pathlib import Path
 
 import _common  # sibling module; sets the device count and x64 before JAX starts
+import jax
 import numpy as np
 
 import bearing_jax as bj
@@ -77,6 +84,10 @@ QUICK_DURATION_S = 1.0  # --quick: a 1 s recording, one start, two iterations
 CWRU_FOLDER = Path(__file__).resolve().parent.parent.parent / "shared/data/cwru"
 # CWRU records timed: 12 kHz drive-end inner-race faults of 0.007" and 0.021", 0 hp.
 CWRU_RECORDS = (105, 209)
+# The grid part's recordings: (fault, rpm, fs); a 0.5 mm x 20 um ball-profile spall, 20 dB.
+GRID_CASES = (("outer", 1797.0, 12e3), ("inner", 1797.0, 48e3), ("inner", 900.0, 51.2e3))
+QUICK_GRID_CASES = GRID_CASES[:1]
+GRID_RECORDING_S = 0.6
 # The compiles part: programs that took less XLA time than this are summed in one row.
 SMALL_PROGRAM_S = 0.2
 
@@ -354,6 +365,60 @@ def std_cost(quick: bool, repeats: int) -> dict:
     return {"recording": f"synthetic outer {duration:g} s 12 kHz 20 dB", "methods": out}
 
 
+def grid_cost(quick: bool, repeats: int) -> dict:
+    """The width grid's coarse rows read one run per row and in batches (see the module's
+    docstring): median seconds of each over `repeats` interleaved, warm."""
+    from bearing_jax.identify import FitModel
+    from bearing_jax.identify import fit as fit_module
+
+    out = {}
+    for fault, rpm, fs in QUICK_GRID_CASES if quick else GRID_CASES:
+        defect = bj.defect_type(fault)(0.5e-3, 20e-6, profile="ball")
+        sim = bj.simulate(defect, rpm=rpm, duration=GRID_RECORDING_S, fs=fs)
+        x = np.asarray(bj.add_sensor_noise(np.asarray(sim.signal), snr_db=20.0, seed=1))
+        params, bounds, weights, options = fit_module.fit_settings(
+            FitModel.rig(), "6205", fault, None, None, None, IdentifyOptions()
+        )
+        ev = Evaluator.create(x, fs, rpm, fault, "6205", params, bounds, weights, options, None)
+        q = ev.problem
+        lo, hi = bounds.width
+        step = fit_module._scan_step(q.geometry, rpm, fs)
+        limits = fit_module.START_LIMITS
+        widths = fit_module.grid_widths(
+            lo * (hi / lo) ** limits[0], hi * limits[1], options.width_grid.step, step
+        )
+        rows = np.concatenate([
+            ev.with_path(fit_module._scan_rows(widths, q.geometry, bounds, rpm, full_drop=full))
+            for full in (False, True)
+        ])  # fmt: skip
+        ways = {
+            "one run per row": lambda ev=ev, rows=rows: ev.losses(rows),
+            "batches": lambda ev=ev, rows=rows, o=options: fit_module._grid_losses(ev, rows, o),
+        }
+        first = {name: way() for name, way in ways.items()}
+        times = {name: [] for name in ways}
+        for _ in range(repeats):
+            for name, way in ways.items():
+                t = time.perf_counter()
+                way()
+                times[name].append(time.perf_counter() - t)
+        a, b = first["one run per row"], first["batches"]
+        name = f"{fault} {rpm:g} rpm {fs / 1e3:g} kHz"
+        out[name] = {
+            "rows": len(rows),
+            **{f"{way} s": statistics.median(t) for way, t in times.items()},
+            "max relative difference": float(np.max(np.abs(a - b) / np.abs(a))),
+        }
+        row = out[name]
+        print(
+            f"  {name}: {len(rows)} rows, one run per row {row['one run per row s']:.2f} s,"
+            f" batches {row['batches s']:.2f} s (relative difference"
+            f" {row['max relative difference']:.1e})",
+            flush=True,
+        )
+    return {"devices": len(jax.devices()), "cases": out}
+
+
 def compile_table(duration: float) -> dict:
     """In this (fresh) process: one `identify` of the synthetic recording, and what each
     program it compiled cost (trace, lowering, XLA seconds, by JAX's duration events)."""
@@ -416,7 +481,7 @@ def print_compiles(result: dict) -> None:
 
 def main() -> None:
     p = _common.parser(__doc__.split("\n\n")[0])
-    parts = ("accuracy", "timing", "both", "compiles", "std")
+    parts = ("accuracy", "timing", "both", "compiles", "std", "grid")
     p.add_argument("--part", choices=parts, default="both")
     p.add_argument("--no-cwru", action="store_true", help="time the synthetic recording only")
     p.add_argument("--no-cold", action="store_true", help="time in-process calls only")
@@ -445,6 +510,10 @@ def main() -> None:
         results["timing"] = timing(
             args.quick, repeats, cwru=not args.no_cwru, cold_runs=not args.no_cold
         )
+    if args.part == "grid":
+        repeats = args.repeats or (1 if args.quick else 3)
+        print(f"the width grid's losses, medians of {repeats} interleaved warm repeats:")
+        results["grid"] = grid_cost(args.quick, repeats)
     if args.part == "std":
         repeats = args.repeats or (1 if args.quick else 3)
         print(f"fit time by std method, medians of {repeats} interleaved warm repeats:")

@@ -16,6 +16,8 @@ from pathlib import Path
 
 import jax
 
+from bearing_jax.devices import use_every_core
+
 # The studies run their own JAX code (noise, features, checks) beside the library's calls:
 # all in float64, as the library computes by default.
 jax.config.update("jax_enable_x64", True)
@@ -46,6 +48,7 @@ def machine() -> dict:
         "device": device.platform
         if device.device_kind == device.platform
         else f"{device.platform}:{device.device_kind}",
+        "devices": len(jax.devices()),
         "jax": jax.__version__,
         "python": sys.version.split()[0],
     }
@@ -54,6 +57,9 @@ def machine() -> dict:
 def machine_line(info: dict) -> str:
     """The machine in one markdown line (the library computes in float64)."""
     cpu, cores, device = info["cpu"], info["cores"], info["device"]
+    devices = info.get("devices", 1)
+    if devices > 1:
+        device = f"{device} ({devices} devices, `use_every_core`)"
     return f"Machine: {cpu}, {cores} cores, {device}, float64, jax {info['jax']}."
 
 
@@ -96,7 +102,8 @@ def table(columns: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def parser(doc: str, quick: str) -> argparse.ArgumentParser:
-    """The options every study takes: `--quick` (what it does: `quick`), `--out`, `--readme`."""
+    """The options every study takes: `--quick` (what it does: `quick`), `--out`, `--readme`,
+    `--every-core`."""
     p = argparse.ArgumentParser(description=doc.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help=quick)
     p.add_argument("--out", type=Path, default=Path("."), help="folder for the .md and .json")
@@ -108,7 +115,22 @@ def parser(doc: str, quick: str) -> argparse.ArgumentParser:
         default=None,
         help="also write the table into its section of this README (default identify/README.md)",
     )
+    p.add_argument(
+        "--every-core", action=_EveryCore, help="one JAX device per core, as the CLI has"
+    )
     return p
+
+
+class _EveryCore(argparse.Action):
+    """`--every-core`: one JAX host device per core, as the `bearing-jax` command has
+    (`use_every_core`), set while the arguments are parsed, before JAX starts its backends."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=False, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        use_every_core()
+        setattr(namespace, self.dest, True)
 
 
 def add_draw_options(p: argparse.ArgumentParser) -> None:

@@ -39,7 +39,6 @@ from _study import fit_row, log, machine, machine_line, parser, table, write  # 
 
 import bearing_jax as bj
 from bearing_jax.data import CWRU_CATALOG, load_recording
-from bearing_jax.devices import use_every_core
 from bearing_jax.diagnose import diagnose
 from bearing_jax.identify import FitModel, identify, identify_many
 
@@ -270,12 +269,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--part", choices=("cwru", "scale", "both"), default="both")
     p.add_argument("--recordings", type=int, default=12, help="recordings of the scale part")
     p.add_argument("--duration", type=float, default=1.0, help="s per simulated recording")
-    p.add_argument(
-        "--every-core", action="store_true", help="one JAX device per core, as the CLI has"
-    )
     args = p.parse_args(argv)
-    if args.every_core:
-        use_every_core()
     n_starts, max_iterations = (
         (QUICK_STARTS, QUICK_ITERATIONS) if args.quick else (N_STARTS, MAX_ITERATIONS)
     )

@@ -876,7 +876,7 @@ def test_width_grid_reads_each_width_partly_into_the_pit_and_at_the_balls_full_d
         problem=problem,
         path_u0=np.zeros(0),
         with_path=lambda rows: np.asarray(rows),
-        losses=lambda rows: np.asarray([loss(u) for u in rows]),
+        start_losses=lambda rows: np.asarray([loss(u) for u in rows]),
     )
     rows, losses = fit_module.width_grid(evaluator, IdentifyOptions())
     best = to_physical(jnp.asarray(rows[np.argmin(losses)]), b, RPM)
@@ -931,6 +931,27 @@ def test_width_grid_finds_a_spall_whose_autocorrelation_has_no_peak_near_its_wid
     widths = [float(to_physical(jnp.asarray(u), small.problem.bounds, rpm).width)
               for u in width_grid(small, options)[0]]  # fmt: skip
     assert len(widths) > 0 and 0.05e-3 < min(widths) and max(widths) < SCAN_MIN_WIDTH
+
+
+def test_width_grid_losses_in_batches_equal_one_run_per_row():
+    # The grid's batched program (vmapped, split over the devices, compiled in the background
+    # while the first fit runs) reads the losses the ranking's one run per row reads; the last
+    # batch is padded.
+    from bearing_jax.identify.fit import GRID_BATCH_ROWS, _grid_losses, _scan_rows
+    from bearing_jax.identify.loss import LossWeights
+    from bearing_jax.identify.problem import Evaluator
+
+    sim = bj.simulate(bj.OuterRaceDefect(0.4e-3, 5e-6), rpm=RPM, duration=0.3, fs=FS)
+    b = Bounds.for_bearing("6205", "outer")
+    options = IdentifyOptions(sim_duration=0.05)
+    x = np.asarray(sim.signal)
+    evaluator = Evaluator.create(x, FS, RPM, "outer", "6205", None, b, LossWeights(), options, None)
+    evaluator = evaluator.with_batch_program(GRID_BATCH_ROWS)
+    widths = np.geomspace(0.1e-3, 2e-3, GRID_BATCH_ROWS + 3)
+    rows = evaluator.with_path(_scan_rows(widths, G, b, RPM))
+    batched = _grid_losses(evaluator, rows, options)
+    assert np.all(np.isfinite(batched))
+    np.testing.assert_allclose(batched, evaluator.losses(rows), rtol=1e-9)
 
 
 def test_grid_widths_step_in_log_width_or_by_the_scan_step_whichever_is_wider():

@@ -117,6 +117,11 @@ SCAN_RANGE = (0.95, 1.35)
 SCAN_STEPS_PER_PERIOD = 3.0
 # The width grid's fine scan (`width_grid`): at most this many widths around each minimum.
 GRID_FINE_MOST = 32
+# The width grid's losses are read in vmapped batches of this many rows, split over the devices
+# (a multiple of 1, 2, 4 and 8 devices: no padding there). Against one forward run per row, the
+# coarse grid's 178-308 rows at 12-51.2 kHz took 2.6-3.1 times less time on a 2-core CPU with
+# one host device per core (`benchmarks/fit_speed.py --part grid`).
+GRID_BATCH_ROWS = 8
 # Refining (`refine`): in `identify_many`, a recording's fit alone counts as out of its valley
 # only above `result.SET_OUTLIER_RATIO` times the median of the set's other fits alone. A further
 # start is fitted only where its width lies outside every finished fit's neighbourhood: the
@@ -207,6 +212,9 @@ def identify(
     scan = _interval_scan(signal, fs, rpm, evaluator.problem.geometry, bounds, options)
     starts = evaluator.with_path(np.concatenate([starts, scan]) if len(scan) else starts)
     evaluator.wait_compiled()
+    if _may_read_grid(options):
+        # The width grid's program compiles on a free core while the first fit runs.
+        evaluator = evaluator.with_batch_program(GRID_BATCH_ROWS)
     losses = _start_losses(evaluator, starts)
     first = _minimise(evaluator, starts[int(np.argmin(losses))], options, progress)
     evaluator, starts, losses, first, switched = other_path_start(
@@ -232,6 +240,11 @@ def identify(
         path=path, laplace=laplace, std_method=options.std.name, std_parts=parts,
         refined_starts=refined,
     )  # fmt: skip
+
+
+def _may_read_grid(options: IdentifyOptions) -> bool:
+    """Whether `refine` may read the width grid (`width_grid`) under `options`."""
+    return options.width_grid is not None and options.n_starts > 1 and options.refine_starts > 0
 
 
 def needs_refining(loss: float, median: float | None = None) -> bool:
@@ -638,11 +651,13 @@ def _start_losses(evaluator: Evaluator, starts: np.ndarray) -> np.ndarray:
     return evaluator.losses(starts)
 
 
-def _batch_losses(evaluator: Evaluator, rows: np.ndarray, options: IdentifyOptions):
-    """The loss at each row, in vmapped batches of `options.n_starts` rows
-    (`Evaluator.start_losses`: one compiled shape however many rows; the last batch padded
-    with its first row)."""
-    size = max(min(options.n_starts, len(rows)), 1)
+def _batch_losses(
+    evaluator: Evaluator, rows: np.ndarray, options: IdentifyOptions, size: int | None = None
+):
+    """The loss at each row, in vmapped batches of `size` rows (default: `options.n_starts`,
+    at most the rows' count; `Evaluator.start_losses`: one compiled shape however many rows,
+    split over the devices; the last batch padded with its first row)."""
+    size = max(min(options.n_starts, len(rows)), 1) if size is None else size
     losses = []
     for lo in range(0, len(rows), size):
         batch = rows[lo : lo + size]
@@ -737,7 +752,7 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
         evaluator.with_path(_scan_rows(widths, q.geometry, bounds, rpm, full_drop=full))
         for full in full_drops
     ]
-    coarse_losses = np.stack([_start_losses(evaluator, rows) for rows in coarse])
+    coarse_losses = np.stack([_grid_losses(evaluator, rows, options) for rows in coarse])
     finite = np.where(np.isfinite(coarse_losses), coarse_losses, np.inf)
     rule_of, lower = np.argmin(finite, axis=0), np.min(finite, axis=0)
     padded = np.concatenate([[np.inf], lower, [np.inf]])
@@ -755,8 +770,15 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
         full = full_drops[rule_of[i]]
         fine = np.linspace(fine_lo, fine_hi, n)
         rows.append(evaluator.with_path(_scan_rows(fine, q.geometry, bounds, rpm, full_drop=full)))
-        losses.append(_start_losses(evaluator, rows[-1]))
+        losses.append(_grid_losses(evaluator, rows[-1], options))
     return np.concatenate(rows), np.concatenate(losses)
+
+
+def _grid_losses(evaluator: Evaluator, rows: np.ndarray, options: IdentifyOptions) -> np.ndarray:
+    """The width grid's losses at `rows`, in vmapped batches of `GRID_BATCH_ROWS` split over
+    the devices (`_batch_losses`; its program compiled while the first fit runs,
+    `Evaluator.with_grid_program`)."""
+    return _batch_losses(evaluator, rows, options, size=GRID_BATCH_ROWS)
 
 
 def grid_widths(lo: float, hi: float, log_step: float, min_step: float) -> np.ndarray:

@@ -17,6 +17,7 @@ carried through the RK4 steps.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import threading
@@ -373,6 +374,23 @@ def compile_ahead(problem: Problem, n_u: int, ranking: bool = False) -> Callable
     return wait
 
 
+def compile_batch_ahead(
+    problem: Problem, recorded: Features, n_rows: int, n_u: int
+) -> Callable[[], None]:
+    """Compile `start_losses` for batches of `n_rows` rows of `n_u` numbers in a background
+    thread (the calls that follow find it in JAX's cache); returns `wait()`, which blocks until
+    it is compiled and re-raises what its compilation raised."""
+    x64 = bool(jax.config.jax_enable_x64)  # the caller's scoped precision, for the thread
+    compiled = Future()
+
+    def program():
+        with jax.enable_x64(x64):
+            start_losses.lower(np.zeros((n_rows, n_u)), problem, recorded).compile()
+
+    _in_thread(compiled, program)
+    return compiled.result
+
+
 def _in_thread(future: Future, fn, *args) -> None:
     """Run fn(*args) in a daemon thread, its result or exception into `future`."""
     future.set_running_or_notify_cancel()
@@ -479,6 +497,8 @@ class Evaluator(eqx.Module):
     compiling: Callable[[], None] | None = eqx.field(static=True, default=None)
     # The fitted path's other start read from the recording (`_housing_path_start`), if any.
     other_path_starts: tuple[TransferPath, ...] = ()
+    # `compile_batch_ahead`'s wait() for `start_losses`' batches, or None.
+    batch_compiling: Callable[[], None] | None = eqx.field(static=True, default=None)
 
     @classmethod
     def create(
@@ -562,7 +582,16 @@ class Evaluator(eqx.Module):
         box = PathBox.around(start, self.problem.fs)
         problem = eqx.tree_at(lambda q: q.path_box, self.problem, box)
         path_u0 = np.asarray(path_to_unconstrained(start, box))
-        return Evaluator(problem, self.recorded, path_u0).with_interval_prior(signal, options)
+        other = Evaluator(problem, self.recorded, path_u0, batch_compiling=self.batch_compiling)
+        return other.with_interval_prior(signal, options)
+
+    def with_batch_program(self, n_rows: int) -> Evaluator:
+        """This evaluator with `start_losses`' program for batches of `n_rows` rows compiling
+        in the background (`compile_batch_ahead`); `start_losses` waits for it. The same
+        program serves every path start (the same shapes)."""
+        n_u = self.problem.bounds.n_params + self.path_u0.size
+        wait = compile_batch_ahead(self.problem, self.recorded, n_rows, n_u)
+        return dataclasses.replace(self, batch_compiling=wait)
 
     def with_interval_prior(self, signal, options: IdentifyOptions) -> Evaluator:
         """This evaluator with its interval prior read from recording `signal` behind its
@@ -633,6 +662,9 @@ class Evaluator(eqx.Module):
         return np.where(np.isfinite(losses), losses, np.inf)
 
     def start_losses(self, starts: np.ndarray) -> np.ndarray:
-        """The loss at each row of `starts`, non-finite ones as inf."""
+        """The loss at each row of `starts`, non-finite ones as inf (in one vmapped batch split
+        over the devices: `start_losses`)."""
+        if self.batch_compiling is not None:
+            self.batch_compiling()
         losses = np.asarray(start_losses(jnp.asarray(starts), self.problem, self.recorded))
         return np.where(np.isfinite(losses), losses, np.inf)
