@@ -380,17 +380,7 @@ def grid_cost(quick: bool, repeats: int) -> dict:
             FitModel.rig(), "6205", fault, None, None, None, IdentifyOptions()
         )
         ev = Evaluator.create(x, fs, rpm, fault, "6205", params, bounds, weights, options, None)
-        q = ev.problem
-        lo, hi = bounds.width
-        step = fit_module._scan_step(q.geometry, rpm, fs)
-        limits = fit_module.START_LIMITS
-        widths = fit_module.grid_widths(
-            lo * (hi / lo) ** limits[0], hi * limits[1], options.width_grid.step, step
-        )
-        rows = np.concatenate([
-            ev.with_path(fit_module._scan_rows(widths, q.geometry, bounds, rpm, full_drop=full))
-            for full in (False, True)
-        ])  # fmt: skip
+        rows = np.concatenate(fit_module.coarse_grid(ev, options.width_grid.step)[1])
         ways = {
             "one run per row": lambda ev=ev, rows=rows: ev.losses(rows),
             "batches": lambda ev=ev, rows=rows, o=options: fit_module._grid_losses(ev, rows, o),

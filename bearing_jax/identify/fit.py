@@ -212,7 +212,7 @@ def identify(
     scan = _interval_scan(signal, fs, rpm, evaluator.problem.geometry, bounds, options)
     starts = evaluator.with_path(np.concatenate([starts, scan]) if len(scan) else starts)
     evaluator.wait_compiled()
-    if _may_read_grid(options):
+    if options.refine_starts > 0 and _reads_grid(options):
         # The width grid's program compiles on a free core while the first fit runs.
         evaluator = evaluator.with_batch_program(GRID_BATCH_ROWS)
     losses = _start_losses(evaluator, starts)
@@ -242,9 +242,9 @@ def identify(
     )  # fmt: skip
 
 
-def _may_read_grid(options: IdentifyOptions) -> bool:
-    """Whether `refine` may read the width grid (`width_grid`) under `options`."""
-    return options.width_grid is not None and options.n_starts > 1 and options.refine_starts > 0
+def _reads_grid(options: IdentifyOptions) -> bool:
+    """Whether `width_grid` reads a grid under `options` (one is set, and more than one start)."""
+    return options.width_grid is not None and options.n_starts > 1
 
 
 def needs_refining(loss: float, median: float | None = None) -> bool:
@@ -727,14 +727,14 @@ def _scan_rows(
 def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarray, np.ndarray]:
     """Rows (the path's start appended) across the widths of the search box and the loss at
     each (`options.width_grid`, a `WidthGrid`; none where it is None or with one start): a
-    coarse grid (`grid_widths`) from the box's narrowest start to its widest, `step` apart in
-    log width or the interval scan's step (`_scan_step`) apart where that is wider, each width
-    at two depths, the interval scan's (`_scan_rows`: the ball partly into the pit) and the
-    depth a ball reaches (its `full_drop`: a pit at least that deep, as a real spall is), then
-    around each of the coarse grid's `minima` lowest local minima (each width's lower loss of
-    the two) the interval scan's steps (at most `GRID_FINE_MOST`) across `span` coarse steps
-    either side, at the depth rule that gave that minimum; none where the coarse grid is
-    already at the scan's step there.
+    coarse grid (`coarse_grid`, `grid_widths`) from the box's narrowest start to its widest,
+    `step` apart in log width or the interval scan's step (`_scan_step`) apart where that is
+    wider, each width at two depths, the interval scan's (`_scan_rows`: the ball partly into
+    the pit) and the depth a ball reaches (its `full_drop`: a pit at least that deep, as a real
+    spall is), then around each of the coarse grid's `minima` lowest local minima (each
+    width's lower loss of the two) the interval scan's steps (at most `GRID_FINE_MOST`) across
+    `span` coarse steps either side, at the depth rule that gave that minimum; none where the
+    coarse grid is already at the scan's step there.
 
     Unlike the interval scan it needs no peak of the entry-exit autocorrelation: in a
     recording whose events ring at the structure's low modes (the ball profile's gradual entry,
@@ -742,16 +742,11 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
     (docs/identification.md)."""
     q, grid = evaluator.problem, options.width_grid
     bounds, rpm = q.bounds, float(q.rpm)
-    if grid is None or options.n_starts < 2:
+    if not _reads_grid(options):
         return np.zeros((0, bounds.n_params + evaluator.path_u0.size)), np.zeros(0)
-    lo, hi = bounds.width
     step = _scan_step(q.geometry, rpm, float(q.fs))
-    widths = grid_widths(lo * (hi / lo) ** START_LIMITS[0], hi * START_LIMITS[1], grid.step, step)
+    widths, coarse = coarse_grid(evaluator, grid.step)
     full_drops = (False, True)
-    coarse = [
-        evaluator.with_path(_scan_rows(widths, q.geometry, bounds, rpm, full_drop=full))
-        for full in full_drops
-    ]
     coarse_losses = np.stack([_grid_losses(evaluator, rows, options) for rows in coarse])
     finite = np.where(np.isfinite(coarse_losses), coarse_losses, np.inf)
     rule_of, lower = np.argmin(finite, axis=0), np.min(finite, axis=0)
@@ -772,6 +767,23 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
         rows.append(evaluator.with_path(_scan_rows(fine, q.geometry, bounds, rpm, full_drop=full)))
         losses.append(_grid_losses(evaluator, rows[-1], options))
     return np.concatenate(rows), np.concatenate(losses)
+
+
+def coarse_grid(evaluator: Evaluator, log_step: float) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The width grid's coarse widths (m; `grid_widths` from the box's narrowest start to its
+    widest, `log_step` apart in log width or the interval scan's step) and its rows at them
+    (the path's start appended), at the scan's depth rule and at the ball's full drop, in turn
+    (`_scan_rows`)."""
+    q = evaluator.problem
+    bounds, rpm = q.bounds, float(q.rpm)
+    lo, hi = bounds.width
+    step = _scan_step(q.geometry, rpm, float(q.fs))
+    widths = grid_widths(lo * (hi / lo) ** START_LIMITS[0], hi * START_LIMITS[1], log_step, step)
+    rows = [
+        evaluator.with_path(_scan_rows(widths, q.geometry, bounds, rpm, full_drop=full))
+        for full in (False, True)
+    ]
+    return widths, rows
 
 
 def _grid_losses(evaluator: Evaluator, rows: np.ndarray, options: IdentifyOptions) -> np.ndarray:
