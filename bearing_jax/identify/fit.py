@@ -122,6 +122,9 @@ GRID_FINE_MOST = 32
 # coarse grid's 178-308 rows at 12-51.2 kHz took 2.6-3.1 times less time on a 2-core CPU with
 # one host device per core (`benchmarks/fit_speed.py --part grid`).
 GRID_BATCH_ROWS = 8
+# The grid's depth rules, in the order `coarse_grid` reads them: the scan's (the ball partly
+# into the pit), then the ball's full drop (`_scan_rows(full_drop=...)`).
+GRID_FULL_DROPS = (False, True)
 # Refining (`refine`): in `identify_many`, a recording's fit alone counts as out of its valley
 # only above `result.SET_OUTLIER_RATIO` times the median of the set's other fits alone. A further
 # start is fitted only where its width lies outside every finished fit's neighbourhood: the
@@ -746,7 +749,6 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
         return np.zeros((0, bounds.n_params + evaluator.path_u0.size)), np.zeros(0)
     step = _scan_step(q.geometry, rpm, float(q.fs))
     widths, coarse = coarse_grid(evaluator, grid.step)
-    full_drops = (False, True)
     coarse_losses = np.stack([_grid_losses(evaluator, rows, options) for rows in coarse])
     finite = np.where(np.isfinite(coarse_losses), coarse_losses, np.inf)
     rule_of, lower = np.argmin(finite, axis=0), np.min(finite, axis=0)
@@ -762,7 +764,7 @@ def width_grid(evaluator: Evaluator, options: IdentifyOptions) -> tuple[np.ndarr
         fine_lo = max(widths[i] * math.exp(-grid.span * grid.step), widths[0])
         fine_hi = min(widths[i] * math.exp(grid.span * grid.step), widths[-1])
         n = int(np.clip(np.ceil((fine_hi - fine_lo) / step) + 1, 2, GRID_FINE_MOST))
-        full = full_drops[rule_of[i]]
+        full = GRID_FULL_DROPS[rule_of[i]]
         fine = np.linspace(fine_lo, fine_hi, n)
         rows.append(evaluator.with_path(_scan_rows(fine, q.geometry, bounds, rpm, full_drop=full)))
         losses.append(_grid_losses(evaluator, rows[-1], options))
@@ -781,7 +783,7 @@ def coarse_grid(evaluator: Evaluator, log_step: float) -> tuple[np.ndarray, list
     widths = grid_widths(lo * (hi / lo) ** START_LIMITS[0], hi * START_LIMITS[1], log_step, step)
     rows = [
         evaluator.with_path(_scan_rows(widths, q.geometry, bounds, rpm, full_drop=full))
-        for full in (False, True)
+        for full in GRID_FULL_DROPS
     ]
     return widths, rows
 
